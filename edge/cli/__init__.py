@@ -1,0 +1,54 @@
+"""The ``edge`` command: the only place that prints for people and maps errors to exit codes.
+
+Each sub-module registers its sub-commands with ``register(subparsers)``; a
+command function takes the parsed arguments and returns the exit status.
+Errors of the project (:class:`edge.errors.EdgeError`) become one line on
+stderr and exit status 2; anything else is a bug and shows its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from edge import __version__
+from edge.errors import EdgeError
+
+# Sub-command modules, in the order ``edge --help`` lists them.
+COMMAND_MODULES = (
+    "edge.cli.detection",
+)
+
+EXIT_ERROR = 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="edge",
+        description="Euro pallet load detection appliance (PMD camera, RFID, PLC).",
+    )
+    parser.add_argument("--version", action="version", version=f"edge {__version__}")
+    parser.add_argument(
+        "--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+        help="log level for messages on stderr (default WARNING)",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.func(args))
+    except EdgeError as err:
+        print(f"edge {args.command}: error: {err}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        return 130

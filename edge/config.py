@@ -1,0 +1,144 @@
+"""YAML in, frozen validated dataclasses out.
+
+Every configurable part of the appliance declares a frozen dataclass whose
+fields carry their allowed range (see :func:`setting`). :func:`build` turns a
+mapping from YAML into that dataclass, or raises :class:`ConfigError` naming
+the file, the dotted key and what is allowed. Nothing here exits the process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
+
+import yaml
+
+from edge.errors import ConfigError
+
+T = TypeVar("T")
+
+
+def setting(
+    default: Any,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    doc: str = "",
+) -> Any:
+    """A dataclass field with an allowed range and a one-line description."""
+    meta = {"lo": lo, "hi": hi, "doc": doc}
+    if isinstance(default, list | dict):
+        raise TypeError("use tuples for sequence defaults")
+    if dataclasses.is_dataclass(default):
+        return dataclasses.field(default_factory=lambda: default, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Load a YAML file, raising :class:`ConfigError` that names it."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read: {err.strerror or err}") from err
+    try:
+        return yaml.safe_load(text) or {}
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML: {err}") from err
+
+
+def build(cls: type[T], data: Any, source: str, prefix: str = "") -> T:
+    """Build dataclass ``cls`` from ``data``; unknown keys and bad values are errors."""
+    if data is None:
+        data = {}
+    where = f"{source}: {prefix or '<top level>'}"
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: must be a mapping, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(fields)}")
+    hints = get_type_hints(cls)
+    values: dict[str, Any] = {}
+    for name, value in data.items():
+        key = f"{prefix}.{name}" if prefix else name
+        values[name] = _convert(hints[name], value, fields[name].metadata, source, key)
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{where}: {err}") from err
+
+
+def _convert(hint: Any, value: Any, meta: Mapping[str, Any], source: str, key: str) -> Any:
+    where = f"{source}: {key}"
+    origin = get_origin(hint)
+    if dataclasses.is_dataclass(hint):
+        return build(hint, value, source, key)  # type: ignore[arg-type]
+    if origin in (types.UnionType, typing.Union):
+        args = [a for a in get_args(hint) if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(args[0], value, meta, source, key)
+    if origin is Literal:
+        allowed = get_args(hint)
+        if value not in allowed:
+            raise ConfigError(f"{where}: must be one of {list(allowed)}, got {value!r}")
+        return value
+    if origin is tuple:
+        args = get_args(hint)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{where}: must be a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            item_types = [args[0]] * len(value)
+        else:
+            if len(value) != len(args):
+                raise ConfigError(f"{where}: must be a list of {len(args)} values, got {value!r}")
+            item_types = list(args)
+        return tuple(
+            _convert(t, v, meta, source, f"{key}[{i}]")
+            for i, (t, v) in enumerate(zip(item_types, value, strict=True))
+        )
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: must be true or false, got {value!r}")
+        return value
+    if hint in (int, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where}: must be a number, got {value!r}")
+        if hint is int and not float(value).is_integer():
+            raise ConfigError(f"{where}: must be a whole number, got {value!r}")
+        number = hint(value)
+        lo, hi = meta.get("lo"), meta.get("hi")
+        if (lo is not None and number < lo) or (hi is not None and number > hi):
+            raise ConfigError(f"{where}: must be in [{lo}, {hi}], got {value!r}")
+        return number
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: must be a string, got {value!r}")
+        return value
+    raise ConfigError(f"{where}: unsupported setting type {hint!r}")  # a bug, not user error
+
+
+def describe(cls: type, prefix: str = "") -> list[tuple[str, Any, str, str]]:
+    """(key, default, allowed range, doc) for every setting, for documentation."""
+    rows: list[tuple[str, Any, str, str]] = []
+    hints = get_type_hints(cls)
+    instance = cls()
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            rows.extend(describe(hint, key))  # type: ignore[arg-type]
+            continue
+        lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
+        allowed = ""
+        if get_origin(hint) is Literal:
+            allowed = " | ".join(str(a) for a in get_args(hint))
+        elif lo is not None or hi is not None:
+            allowed = f"[{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+        rows.append((key, getattr(instance, f.name), allowed, f.metadata.get("doc", "")))
+    return rows
