@@ -1,0 +1,131 @@
+"""§3.3 Initialisation (eqs. 8–9) and §3.4 coarse fit of the whole model (eqs. 10–15)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from edge.detection.params import CoarseParams, PlacementParams
+from edge.detection.support import (
+    LoadPose,
+    ModelGeometry,
+    height_bands,
+    place,
+    select_best,
+    support_scores,
+)
+from edge.geometry import FloatArray, rect_corners, rect_penetration
+from edge.model import CONTACT_TOLERANCE_MM
+
+# Fraction of the highest points ignored when taking the cloud's upper bound r_z (eq. 9):
+# a few stray points must not decide whether a layer is there.
+UPPER_BOUND_QUANTILE = 0.995
+
+
+@dataclass(frozen=True)
+class CoarseResult:
+    pose: LoadPose
+    kept: NDArray[np.bool_]  # parcels that survive eq. 9
+    fitted: NDArray[np.bool_]  # parcels whose top faces the coarse fit scored
+    upper_bound_mm: float  # r_z of eq. 9
+    iterations: int
+    support: int  # eq. 11 at the final pose
+
+
+def discard_above_cloud(
+    geom: ModelGeometry, z: FloatArray, upsilon: float
+) -> tuple[NDArray[np.bool_], float]:
+    """Eq. 9: parcels whose top lies above ``r_z * (1 + upsilon)`` cannot be there."""
+    r_z = float(np.quantile(z, UPPER_BOUND_QUANTILE)) if z.size else 0.0
+    return geom.tops <= r_z * (1.0 + upsilon), r_z
+
+
+def visible_among(geom: ModelGeometry, kept: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """Visibility (spec definition) within the parcels that are kept."""
+    depth = rect_penetration(
+        geom.centers[:, None], 2 * geom.half[:, None], geom.yaws[:, None],
+        geom.centers[None, :], 2 * geom.half[None, :], geom.yaws[None, :],
+    )
+    above = geom.bases[None, :] >= geom.tops[:, None] - CONTACT_TOLERANCE_MM
+    covered = (depth > CONTACT_TOLERANCE_MM) & above & kept[None, :]
+    np.fill_diagonal(covered, False)
+    return kept & ~covered.any(axis=1)
+
+
+def initial_pose(geom: ModelGeometry, points: FloatArray, nominal: LoadPose) -> LoadPose:
+    """Eq. 8: the pivot goes to the mean position of the significant points.
+
+    Significant points are those above the average height of the cloud.
+    """
+    z = points[:, 2]
+    significant = points[z > z.mean()]
+    if len(significant) == 0:
+        return nominal
+    cx, cy = significant[:, :2].mean(axis=0)
+    return LoadPose(float(cx), float(cy), nominal.yaw)
+
+
+def coarse_fit(
+    geom: ModelGeometry,
+    points: FloatArray,
+    nominal: LoadPose,
+    coarse: CoarseParams,
+    placement: PlacementParams,
+) -> CoarseResult:
+    """Fit the whole model in x, y and yaw by the paper's shrinking-step search.
+
+    Each iteration evaluates the current pose and six neighbours (x ± tau,
+    y ± tau, yaw ± rho; eq. 10), rejects those that leave the point cloud's
+    bounds or the configured search range, keeps the best by eq. 15 and
+    shrinks tau and rho by tau_f and rho_f, for at most mu_max iterations.
+    Only the top faces that are visible among the kept parcels are scored:
+    covered faces cannot collect support.
+    """
+    kept, r_z = discard_above_cloud(geom, points[:, 2], coarse.upsilon)
+    scored = visible_among(geom, kept)
+    idx = np.flatnonzero(scored)
+    xy = points[:, :2]
+    bands = height_bands(points[:, 2], geom.tops, idx, coarse.phi_c_mm)
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    corners_local = rect_corners(geom.centers[idx], 2 * geom.half[idx], geom.yaws[idx]).reshape(
+        -1, 2
+    )
+
+    def evaluate(poses: FloatArray) -> tuple[NDArray[np.int_], FloatArray, NDArray[np.bool_]]:
+        centers, yaws = place(geom, poses)
+        count, cost = support_scores(xy, bands, centers, yaws, geom.half, len(points))
+        corners, _ = place(geom, poses, corners_local)
+        in_cloud = np.all((corners >= lo) & (corners <= hi), axis=(1, 2))
+        shift = np.hypot(poses[:, 0] - nominal.x, poses[:, 1] - nominal.y)
+        turn = np.abs(np.degrees(poses[:, 2] - nominal.yaw))
+        in_range = (shift <= placement.search_mm) & (turn <= placement.search_deg)
+        return count, cost, in_cloud & in_range
+
+    if idx.size == 0:
+        return CoarseResult(nominal, kept, scored, r_z, 0, 0)
+    starts = [nominal.as_array()]
+    if coarse.initialise:
+        starts.append(initial_pose(geom, points, nominal).as_array())
+    count, cost, ok = evaluate(np.array(starts))
+    ok[0] = True  # the expected placement is always a legal start
+    pose = np.array(starts[select_best(count, cost, ok)])
+
+    tau, rho = coarse.tau_mm, np.radians(coarse.rho_deg)
+    iterations = 0
+    for iterations in range(1, coarse.max_iterations + 1):  # noqa: B007 - reported below
+        steps = np.array(
+            [[0, 0, 0], [tau, 0, 0], [-tau, 0, 0], [0, tau, 0], [0, -tau, 0], [0, 0, rho],
+             [0, 0, -rho]]
+        )
+        cands = pose[None, :] + steps
+        count, cost, ok = evaluate(cands)
+        ok[0] = True
+        pose = cands[select_best(count, cost, ok)]
+        tau *= coarse.tau_factor
+        rho *= coarse.rho_factor
+    final_count, _, _ = evaluate(pose[None, :])
+    return CoarseResult(
+        LoadPose(*map(float, pose)), kept, scored, r_z, iterations, int(final_count[0])
+    )

@@ -1,0 +1,290 @@
+"""§3.5 Fine fit of each visible parcel (eqs. 16–19) and the presence test (eq. 18)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from edge.detection.params import FineParams
+from edge.detection.preprocess import GroundCloud
+from edge.detection.support import ModelGeometry
+from edge.geometry import FloatArray, rect_corners, rect_penetration, segments_hit_rect
+
+# Rays must cross an occluding box by this much to count as blocked (mm).
+OCCLUSION_SHRINK_MM = 2.0
+# The fine fit gathers the points a face can still reach every this many iterations.
+RESELECT_EVERY = 5
+
+
+@dataclass(frozen=True)
+class Presence:
+    """Eq. 18 per parcel: supporting points against the pixels that should see the face."""
+
+    support: NDArray[np.int_]  # p_i: points in the face's rectangle within phi_c of its height
+    expected: NDArray[np.int_]  # A(t_i) * lambda: usable pixels whose ray meets the face unblocked
+    covered: NDArray[np.int_]  # expected pixels that see something above the face
+    present: NDArray[np.bool_]  # f_i
+    seen: NDArray[np.bool_]  # enough pixels should see the face to decide at all
+    height: FloatArray  # median height of the supporting points, mm (nan without support)
+
+    @property
+    def ratio(self) -> FloatArray:
+        return self.support / np.maximum(self.expected, 1)
+
+
+def expected_pixels(
+    cloud: GroundCloud,
+    geom: ModelGeometry,
+    centers: FloatArray,
+    yaws: FloatArray,
+    which: NDArray[np.intp],
+    occluders: NDArray[np.bool_],
+) -> list[NDArray[np.intp]]:
+    """Usable pixels whose viewing ray meets each top face before any other box.
+
+    This is the paper's ``A(t_i) * lambda`` of eq. 18 evaluated exactly: the
+    number of points per unit area falls with distance and a face can be
+    partly outside the view or hidden behind a taller neighbour, so the
+    pixels are counted by intersecting their rays with the face.
+
+    Parameters
+    ----------
+    centers, yaws : (n, 2), (n,) ground-frame placement of every parcel
+    which : indices of the parcels to count for
+    occluders : (n,) bool, parcels that can block the view (present ones)
+
+    Returns
+    -------
+    For each parcel of ``which``, the flat indices of those pixels.
+    """
+    rays = cloud.rays
+    cam = cloud.camera
+    down = rays[:, 2] < -1e-9
+    out = []
+    for i in which:
+        s = (geom.tops[i] - cam[2]) / np.where(down, rays[:, 2], -1.0)
+        hit = cam[:2] + s[:, None] * rays[:, :2]
+        local = _local(hit, centers[i], yaws[i])
+        on_face = down & np.all(np.abs(local) <= geom.half[i], axis=1)
+        pix = np.flatnonzero(on_face)
+        if pix.size == 0:
+            out.append(pix)
+            continue
+        blockers = np.flatnonzero(occluders & (geom.tops > geom.tops[i] + 1.0))
+        blocked = np.zeros(pix.size, dtype=bool)
+        if blockers.size:
+            r = rays[pix]
+            hi = geom.tops[blockers][:, None]
+            lo = np.maximum(geom.bases[blockers], geom.tops[i])[:, None]
+            p_hi = cam[:2] + ((hi - cam[2]) / r[None, :, 2])[..., None] * r[None, :, :2]
+            p_lo = cam[:2] + ((lo - cam[2]) / r[None, :, 2])[..., None] * r[None, :, :2]
+            blocked = segments_hit_rect(
+                p_hi, p_lo, centers[blockers][:, None], 2 * geom.half[blockers][:, None],
+                yaws[blockers][:, None], shrink=OCCLUSION_SHRINK_MM,
+            ).any(axis=0)
+        out.append(pix[cloud.usable[pix] & ~blocked])
+    return out
+
+
+def _local(points: FloatArray, center: FloatArray, yaw: float) -> FloatArray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    d = points - center
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+
+
+def presence(
+    cloud: GroundCloud,
+    geom: ModelGeometry,
+    centers: FloatArray,
+    yaws: FloatArray,
+    which: NDArray[np.intp],
+    occluders: NDArray[np.bool_],
+    phi_c: float,
+    phi_a: float,
+    params: FineParams,
+) -> Presence:
+    """Eq. 18: ``f_i = 1`` when ``p_i >= A(t_i) * lambda * phi_a`` (for the parcels ``which``).
+
+    Also counts the expected pixels that see something more than phi_c above
+    the face: a face under an unexpected object is covered, not missing.
+    """
+    pts = cloud.points
+    support = np.zeros(len(which), dtype=int)
+    height = np.full(len(which), np.nan)
+    for k, i in enumerate(which):
+        band = np.abs(pts[:, 2] - geom.tops[i]) <= phi_c
+        local = _local(pts[band, :2], centers[i], yaws[i])
+        inside = np.all(np.abs(local) <= geom.half[i], axis=1)
+        support[k] = int(inside.sum())
+        if support[k]:
+            height[k] = float(np.median(pts[band][inside, 2]))
+    pixels = expected_pixels(cloud, geom, centers, yaws, which, occluders)
+    expected = np.array([len(p) for p in pixels], dtype=int)
+    covered = np.array(
+        [int((cloud.pixel_height[p] > geom.tops[i] + phi_c).sum()) for p, i in zip(pixels, which, strict=True)],
+        dtype=int,
+    )
+    seen = expected >= params.min_expected_pixels
+    present = seen & (support >= phi_a * expected)
+    return Presence(support, expected, covered, present, seen, height)
+
+
+def fine_fit(
+    cloud: GroundCloud,
+    geom: ModelGeometry,
+    centers: FloatArray,
+    yaws: FloatArray,
+    active: NDArray[np.bool_],
+    solid: NDArray[np.bool_],
+    phi_c: float,
+    params: FineParams,
+) -> tuple[FloatArray, FloatArray, int]:
+    """Refine each active parcel (eq. 16: visible and detected) in x, y and yaw.
+
+    Every iteration offers each active parcel its current pose and six moves
+    (x ± tau, y ± tau in the ground frame, yaw ± rho about its own centre;
+    eq. 19). A move is allowed when the face stays inside the point cloud's
+    bounds (``inrange``), within the travel limits, and does not intersect
+    another solid parcel at an overlapping height (``intersects``, a
+    separating-axis test that covers every case of Fig. 11). Each parcel
+    keeps its best move by eq. 15; all parcels move together, and a pair
+    that would collide by moving at the same time stays put.
+
+    Parameters
+    ----------
+    centers, yaws : (n, 2), (n,) start placement (from the coarse fit), ground frame
+    active : (n,) parcels to refine
+    solid : (n,) parcels that block moves (detected and hidden ones)
+
+    Returns
+    -------
+    centers, yaws after the fit, and the number of iterations run.
+    """
+    centers = centers.copy()
+    yaws = yaws.copy()
+    idx = np.flatnonzero(active)
+    if idx.size == 0:
+        return centers, yaws, 0
+    pts = cloud.points
+    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+    start_c, start_y = centers[idx].copy(), yaws[idx].copy()
+    half = geom.half[idx]
+
+    bands = [np.flatnonzero(np.abs(pts[:, 2] - geom.tops[i]) <= phi_c) for i in idx]
+    radius = np.hypot(half[:, 0], half[:, 1])
+
+    # Vertical overlap decides which pairs can collide at all.
+    vertical = np.minimum(geom.tops[idx][:, None], geom.tops[None, :]) - np.maximum(
+        geom.bases[idx][:, None], geom.bases[None, :]
+    )
+    can_collide = (vertical > 1.0) & solid[None, :]
+    can_collide[np.arange(len(idx)), idx] = False
+
+    tau, rho = params.tau_mm, np.radians(params.rho_deg)
+    max_turn = np.radians(params.max_turn_deg)
+    iterations = 0
+    for iterations in range(1, params.max_iterations + 1):  # noqa: B007
+        if (iterations - 1) % RESELECT_EVERY == 0:
+            # Only points the face can still reach matter: the steps left sum to at most
+            # tau / (1 - tau_f) for the next iterations.
+            reach = radius + min(params.max_travel_mm, tau / (1 - params.tau_factor)) + tau
+            px, py, perr, mask = _gather(pts, bands, centers[idx], reach, geom.tops[idx])
+        steps = np.array(
+            [[0, 0, 0], [tau, 0, 0], [-tau, 0, 0], [0, tau, 0], [0, -tau, 0], [0, 0, rho],
+             [0, 0, -rho]]
+        )
+        cc = centers[idx][:, None, :] + steps[None, :, :2]  # (R, 7, 2)
+        cy = yaws[idx][:, None] + steps[None, :, 2]  # (R, 7)
+        cos, sin = np.cos(cy)[..., None], np.sin(cy)[..., None]
+        dx = px[:, None, :] - cc[..., 0:1]
+        dy = py[:, None, :] - cc[..., 1:2]
+        inside = (
+            (np.abs(cos * dx + sin * dy) <= half[:, None, 0:1])
+            & (np.abs(-sin * dx + cos * dy) <= half[:, None, 1:2])
+            & mask[:, None, :]
+        )
+        count = inside.sum(axis=2)
+        cost = np.where(inside, perr[:, None, :], 0.0).sum(axis=2)
+
+        corners = rect_corners(cc, 2 * half[:, None, :], cy)
+        allowed = np.all((corners >= lo) & (corners <= hi), axis=(2, 3))
+        allowed &= np.hypot(*(cc - start_c[:, None, :]).transpose(2, 0, 1)) <= params.max_travel_mm
+        allowed &= np.abs(cy - start_y[:, None]) <= max_turn
+        depth = rect_penetration(
+            cc[:, :, None, :], 2 * half[:, None, None, :], cy[:, :, None],
+            centers[None, None, :, :], 2 * geom.half[None, None, :, :], yaws[None, None, :],
+        )  # (R, 7, n)
+        collides = ((depth > params.contact_tolerance_mm) & can_collide[:, None, :]).any(axis=2)
+        allowed &= ~collides
+        allowed[:, 0] = True
+
+        best = _select_rows(count, cost, allowed)
+        new_c = centers.copy()
+        new_y = yaws.copy()
+        new_c[idx] = cc[np.arange(len(idx)), best]
+        new_y[idx] = cy[np.arange(len(idx)), best]
+        moved = best != 0
+        if moved.any():
+            _undo_collisions(new_c, new_y, centers, yaws, idx, moved, can_collide, geom, params)
+        centers, yaws = new_c, new_y
+        tau *= params.tau_factor
+        rho *= params.rho_factor
+    return centers, yaws, iterations
+
+
+def _gather(
+    pts: FloatArray,
+    bands: list[NDArray[np.intp]],
+    centers: FloatArray,
+    reach: FloatArray,
+    tops: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Band points within ``reach`` of each parcel, padded into (R, M) arrays with a mask."""
+    lists = []
+    for k, band in enumerate(bands):
+        d = pts[band, :2] - centers[k]
+        lists.append(band[np.einsum("ij,ij->i", d, d) <= reach[k] ** 2])
+    width = max(1, max(len(p) for p in lists))
+    sel = np.zeros((len(bands), width), dtype=int)
+    mask = np.zeros((len(bands), width), dtype=bool)
+    for k, p in enumerate(lists):
+        sel[k, : len(p)] = p
+        mask[k, : len(p)] = True
+    return pts[sel, 0], pts[sel, 1], np.abs(pts[sel, 2] - tops[:, None]), mask
+
+
+def _select_rows(
+    count: NDArray[np.int_], cost: FloatArray, allowed: NDArray[np.bool_]
+) -> NDArray[np.intp]:
+    """Eq. 15 row by row: most support, then least cost, ties to the lowest index."""
+    c = np.where(allowed, count, -1)
+    top = c == c.max(axis=1, keepdims=True)
+    return np.argmin(np.where(top, cost, np.inf), axis=1)
+
+
+def _undo_collisions(
+    new_c: FloatArray,
+    new_y: FloatArray,
+    old_c: FloatArray,
+    old_y: FloatArray,
+    idx: NDArray[np.intp],
+    moved: NDArray[np.bool_],
+    can_collide: NDArray[np.bool_],
+    geom: ModelGeometry,
+    params: FineParams,
+) -> None:
+    """Parcels that moved in the same iteration into each other go back (in place)."""
+    for _ in range(len(idx)):
+        depth = rect_penetration(
+            new_c[idx][:, None], 2 * geom.half[idx][:, None], new_y[idx][:, None],
+            new_c[None, :], 2 * geom.half[None, :], new_y[None, :],
+        )
+        clash = (depth > params.contact_tolerance_mm) & can_collide
+        culprits = clash.any(axis=1) & moved
+        if not culprits.any():
+            return
+        back = idx[culprits]
+        new_c[back], new_y[back] = old_c[back], old_y[back]
+        moved = moved & ~culprits
