@@ -11,21 +11,56 @@ the cell cycle.
 
 from __future__ import annotations
 
+from enum import Enum
+from typing import ClassVar
+
+
+class FaultCode(str, Enum):
+    """What kind of fault an error is, as the cell reports it (PLC code, log, health).
+
+    The PLC register map gives each a number; every error class below names
+    its fault, and subclasses in the adapters pick the most specific one.
+    """
+
+    INTERNAL = "INTERNAL"  # a bug: anything not foreseen
+    CONFIG = "CONFIG"
+    CAMERA_INIT = "CAMERA_INIT"  # camera could not be connected or configured
+    CAMERA_LOST = "CAMERA_LOST"  # camera stopped answering (timeout, dropped connection)
+    CAMERA_BAD_FRAME = "CAMERA_BAD_FRAME"  # the camera sent a frame that cannot be decoded
+    RFID_FAULT = "RFID_FAULT"  # reader not answering, port gone, protocol error
+    RFID_NO_TAG = "RFID_NO_TAG"
+    RFID_MULTIPLE_TAGS = "RFID_MULTIPLE_TAGS"  # several tags in the field: never guess
+    RFID_BAD_ID = "RFID_BAD_ID"  # a read that does not look like a pallet tag
+    MODEL_NOT_FOUND = "MODEL_NOT_FOUND"
+    MODEL_CORRUPT = "MODEL_CORRUPT"  # a stored or supplied model fails validation
+    STORE_UNAVAILABLE = "STORE_UNAVAILABLE"
+    STORE_CONFLICT = "STORE_CONFLICT"  # two writers: the later one must re-read
+    PLC_LOST = "PLC_LOST"
+    PLC_BAD_REQUEST = "PLC_BAD_REQUEST"  # the PLC wrote nonsense (job id, picked index)
+
 
 class EdgeError(Exception):
     """Base of every error the appliance raises on purpose."""
+
+    fault: ClassVar[FaultCode] = FaultCode.INTERNAL
 
 
 class ConfigError(EdgeError):
     """A configuration file or value is wrong (names file, key and allowed values)."""
 
+    fault = FaultCode.CONFIG
+
 
 class ModelError(EdgeError):
     """A pallet model is malformed (names file, parcel and field)."""
 
+    fault = FaultCode.MODEL_CORRUPT
+
 
 class FrameError(EdgeError):
     """A depth frame is malformed (names file, key, shape or dtype)."""
+
+    fault = FaultCode.CAMERA_BAD_FRAME
 
 
 class DeviceError(EdgeError):
@@ -47,6 +82,10 @@ class DeviceTimeoutError(DeviceOperationError):
 class StoreError(EdgeError):
     """The model store is unavailable or inconsistent."""
 
+    fault = FaultCode.STORE_UNAVAILABLE
+
 
 class ModelNotFoundError(StoreError):
     """No model is stored for a pallet id."""
+
+    fault = FaultCode.MODEL_NOT_FOUND
