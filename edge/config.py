@@ -142,3 +142,21 @@ def describe(cls: type, prefix: str = "") -> list[tuple[str, Any, str, str]]:
             allowed = f"[{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
         rows.append((key, getattr(instance, f.name), allowed, f.metadata.get("doc", "")))
     return rows
+
+
+def defaults_yaml(cls: type, section: str) -> str:
+    """The defaults of ``cls`` as a commented YAML section (for ``configs/``)."""
+    lines = [f"{section}:"]
+    current: list[str] = []
+    for key, default, allowed, doc in describe(cls):
+        *groups, name = key.split(".")
+        if groups != current:
+            for depth, group in enumerate(groups):
+                if depth >= len(current) or current[depth] != group:
+                    lines.append("  " * (depth + 1) + f"{group}:")
+            current = groups
+        value = yaml.safe_dump(list(default) if isinstance(default, tuple) else default,
+                               default_flow_style=True).strip().removesuffix("\n...").strip()
+        comment = doc + (f" ({allowed})" if allowed else "")
+        lines.append("  " * (len(groups) + 1) + f"{name}: {value}  # {comment}")
+    return "\n".join(lines) + "\n"

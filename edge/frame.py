@@ -57,7 +57,7 @@ def make_frame(
     x: Any, y: Any, z: Any, amplitude: Any = None, source: str = "<frame>"
 ) -> Frame:
     """Validate arrays and build a :class:`Frame` (float32, one 2-D shape)."""
-    arrays = {"x": x, "y": y, "z": z}
+    arrays = {"z": z, "x": x, "y": y}  # z first: the others must match its shape
     if amplitude is not None:
         arrays["amplitude"] = amplitude
     checked: dict[str, Image] = {}
@@ -72,7 +72,7 @@ def make_frame(
             shape = arr.shape
         elif arr.shape != shape:
             raise FrameError(
-                f"{source}: '{key}': shape {arr.shape} differs from 'x' shape {shape}"
+                f"{source}: '{key}': shape {arr.shape} differs from 'z' shape {shape}"
             )
         checked[key] = np.ascontiguousarray(arr, dtype=np.float32)
     assert shape is not None

@@ -158,7 +158,7 @@ def segments_hit_rect(
 
     p0, p1 = local(start), local(end)
     d = p1 - p0
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         t1 = (-half - p0) / d
         t2 = (half - p0) / d
     parallel = d == 0
@@ -207,7 +207,7 @@ def ray_boxes(
     lows = [-half[:, 0:1], -half[:, 1:2], np.asarray(z_lo, dtype=float)[:, None]]
     highs = [half[:, 0:1], half[:, 1:2], np.asarray(z_hi, dtype=float)[:, None]]
     near, far = [], []
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for oa, da, lo, hi in zip(o_local, d_local, lows, highs, strict=True):
             t1, t2 = (lo - oa) / da, (hi - oa) / da
             inside = (oa >= lo) & (oa <= hi)

@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 
 from edge.detection.params import CoarseParams, PlacementParams
 from edge.detection.support import (
+    Band,
     LoadPose,
     ModelGeometry,
     height_bands,
@@ -93,9 +94,12 @@ def coarse_fit(
         -1, 2
     )
 
-    def evaluate(poses: FloatArray) -> tuple[NDArray[np.int_], FloatArray, NDArray[np.bool_]]:
+    def evaluate(
+        poses: FloatArray, only: list[Band] | None = None
+    ) -> tuple[NDArray[np.int_], FloatArray, NDArray[np.bool_]]:
         centers, yaws = place(geom, poses)
-        count, cost = support_scores(xy, bands, centers, yaws, geom.half, len(points))
+        count, cost = support_scores(xy, bands if only is None else only, centers, yaws,
+                                     geom.half, len(points))
         corners, _ = place(geom, poses, corners_local)
         in_cloud = np.all((corners >= lo) & (corners <= hi), axis=(1, 2))
         shift = np.hypot(poses[:, 0] - nominal.x, poses[:, 1] - nominal.y)
@@ -112,6 +116,8 @@ def coarse_fit(
     ok[0] = True  # the expected placement is always a legal start
     pose = np.array(starts[select_best(count, cost, ok)])
 
+    # Largest distance of a face corner from the pivot: a turn by rho moves edges this much.
+    reach = float(np.hypot(*(corners_local - geom.pivot).T).max())
     tau, rho = coarse.tau_mm, np.radians(coarse.rho_deg)
     iterations = 0
     for iterations in range(1, coarse.max_iterations + 1):  # noqa: B007 - reported below
@@ -120,7 +126,12 @@ def coarse_fit(
              [0, 0, -rho]]
         )
         cands = pose[None, :] + steps
-        count, cost, ok = evaluate(cands)
+        # Points further from every face edge than any candidate moves an edge keep their
+        # status; they add the same to every candidate's score, so only the rest is scored.
+        bound = tau + rho * reach + 1.0
+        centers, yaws = place(geom, pose[None, :])
+        count, cost, ok = evaluate(cands, _near_edges(xy, bands, centers[0], yaws[0], geom.half,
+                                                      bound))
         ok[0] = True
         pose = cands[select_best(count, cost, ok)]
         tau *= coarse.tau_factor
@@ -129,3 +140,33 @@ def coarse_fit(
     return CoarseResult(
         LoadPose(*map(float, pose)), kept, scored, r_z, iterations, int(final_count[0])
     )
+
+
+def _near_edges(
+    xy: FloatArray,
+    bands: list[Band],
+    centers: FloatArray,
+    yaws: FloatArray,
+    half: FloatArray,
+    bound: float,
+) -> list[Band]:
+    """The bands reduced to points within ``bound`` of an edge of one of their faces."""
+    out = []
+    for band in bands:
+        if band.points.size == 0:
+            out.append(band)
+            continue
+        pts = xy[band.points]
+        c = centers[band.parcels]
+        cos = np.cos(yaws[band.parcels])[:, None]
+        sin = np.sin(yaws[band.parcels])[:, None]
+        dx = pts[None, :, 0] - c[:, 0:1]
+        dy = pts[None, :, 1] - c[:, 1:2]
+        h = half[band.parcels]
+        gap_u = np.abs(cos * dx + sin * dy) - h[:, 0:1]
+        gap_v = np.abs(-sin * dx + cos * dy) - h[:, 1:2]
+        # Distance to the rectangle's outline, inside or out (a lower bound outside).
+        edge = np.maximum(np.abs(np.maximum(gap_u, gap_v)), 0.0)
+        near = (edge <= bound).any(axis=0)
+        out.append(Band(band.parcels, band.points[near], band.error[near]))
+    return out

@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from edge.detection.params import FineParams
 from edge.detection.preprocess import GroundCloud
 from edge.detection.support import ModelGeometry
-from edge.geometry import FloatArray, rect_corners, rect_penetration, segments_hit_rect
+from edge.geometry import FloatArray, rect_penetration, segments_hit_rect
 
 # Rays must cross an occluding box by this much to count as blocked (mm).
 OCCLUSION_SHRINK_MM = 2.0
@@ -181,16 +181,22 @@ def fine_fit(
     )
     can_collide = (vertical > 1.0) & solid[None, :]
     can_collide[np.arange(len(idx)), idx] = False
+    others = np.flatnonzero(can_collide.any(axis=0))  # only these can block a move
+    can_collide = can_collide[:, others]
 
     tau, rho = params.tau_mm, np.radians(params.rho_deg)
     max_turn = np.radians(params.max_turn_deg)
     iterations = 0
     for iterations in range(1, params.max_iterations + 1):  # noqa: B007
         if (iterations - 1) % RESELECT_EVERY == 0:
-            # Only points the face can still reach matter: the steps left sum to at most
-            # tau / (1 - tau_f) for the next iterations.
-            reach = radius + min(params.max_travel_mm, tau / (1 - params.tau_factor)) + tau
-            px, py, perr, mask = _gather(pts, bands, centers[idx], reach, geom.tops[idx])
+            # Over the next few iterations an edge moves at most ``bound``: points further
+            # than that from every edge keep their status and add the same to each candidate
+            # of their parcel, so only the points near the edges are scored.
+            k = np.arange(RESELECT_EVERY)
+            bound = float(np.sum(tau * params.tau_factor**k) + radius.max() * np.sum(
+                rho * params.rho_factor**k)) + 1.0
+            px, py, perr, mask = _gather(pts, bands, centers[idx], yaws[idx], half, bound,
+                                         geom.tops[idx])
         steps = np.array(
             [[0, 0, 0], [tau, 0, 0], [-tau, 0, 0], [0, tau, 0], [0, -tau, 0], [0, 0, rho],
              [0, 0, -rho]]
@@ -206,16 +212,20 @@ def fine_fit(
             & mask[:, None, :]
         )
         count = inside.sum(axis=2)
-        cost = np.where(inside, perr[:, None, :], 0.0).sum(axis=2)
+        cost = np.einsum("rcm,rm->rc", inside, perr)
 
-        corners = rect_corners(cc, 2 * half[:, None, :], cy)
-        allowed = np.all((corners >= lo) & (corners <= hi), axis=(2, 3))
-        allowed &= np.hypot(*(cc - start_c[:, None, :]).transpose(2, 0, 1)) <= params.max_travel_mm
+        # inrange: the face's bounding box stays within the cloud's.
+        ac, as_ = np.abs(cos[..., 0]), np.abs(sin[..., 0])
+        ext = np.stack([half[:, None, 0] * ac + half[:, None, 1] * as_,
+                        half[:, None, 0] * as_ + half[:, None, 1] * ac], axis=-1)
+        allowed = np.all((cc - ext >= lo) & (cc + ext <= hi), axis=2)
+        travel = cc - start_c[:, None, :]
+        allowed &= np.einsum("rcd,rcd->rc", travel, travel) <= params.max_travel_mm**2
         allowed &= np.abs(cy - start_y[:, None]) <= max_turn
         depth = rect_penetration(
             cc[:, :, None, :], 2 * half[:, None, None, :], cy[:, :, None],
-            centers[None, None, :, :], 2 * geom.half[None, None, :, :], yaws[None, None, :],
-        )  # (R, 7, n)
+            centers[others][None, None], 2 * geom.half[others][None, None], yaws[others][None, None],
+        )  # (R, 7, blockers)
         collides = ((depth > params.contact_tolerance_mm) & can_collide[:, None, :]).any(axis=2)
         allowed &= ~collides
         allowed[:, 0] = True
@@ -227,7 +237,8 @@ def fine_fit(
         new_y[idx] = cy[np.arange(len(idx)), best]
         moved = best != 0
         if moved.any():
-            _undo_collisions(new_c, new_y, centers, yaws, idx, moved, can_collide, geom, params)
+            _undo_collisions(new_c, new_y, centers, yaws, idx, others, moved, can_collide, geom,
+                             params)
         centers, yaws = new_c, new_y
         tau *= params.tau_factor
         rho *= params.rho_factor
@@ -238,14 +249,18 @@ def _gather(
     pts: FloatArray,
     bands: list[NDArray[np.intp]],
     centers: FloatArray,
-    reach: FloatArray,
+    yaws: FloatArray,
+    half: FloatArray,
+    bound: float,
     tops: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
-    """Band points within ``reach`` of each parcel, padded into (R, M) arrays with a mask."""
+    """Band points within ``bound`` of each face's outline, padded into (R, M) arrays + mask."""
     lists = []
     for k, band in enumerate(bands):
-        d = pts[band, :2] - centers[k]
-        lists.append(band[np.einsum("ij,ij->i", d, d) <= reach[k] ** 2])
+        local = _local(pts[band, :2], centers[k], yaws[k])
+        gap = np.abs(local) - half[k]
+        edge = np.abs(gap.max(axis=1))  # distance to the outline (a lower bound outside)
+        lists.append(band[edge <= bound])
     width = max(1, max(len(p) for p in lists))
     sel = np.zeros((len(bands), width), dtype=int)
     mask = np.zeros((len(bands), width), dtype=bool)
@@ -270,6 +285,7 @@ def _undo_collisions(
     old_c: FloatArray,
     old_y: FloatArray,
     idx: NDArray[np.intp],
+    others: NDArray[np.intp],
     moved: NDArray[np.bool_],
     can_collide: NDArray[np.bool_],
     geom: ModelGeometry,
@@ -279,7 +295,7 @@ def _undo_collisions(
     for _ in range(len(idx)):
         depth = rect_penetration(
             new_c[idx][:, None], 2 * geom.half[idx][:, None], new_y[idx][:, None],
-            new_c[None, :], 2 * geom.half[None, :], new_y[None, :],
+            new_c[others][None], 2 * geom.half[others][None], new_y[others][None],
         )
         clash = (depth > params.contact_tolerance_mm) & can_collide
         culprits = clash.any(axis=1) & moved

@@ -20,6 +20,12 @@ class PreprocessParams:
     min_valid_fraction: float = setting(
         0.25, lo=0.0, hi=1.0, doc="below this share of valid pixels the frame is BAD_FRAME"
     )
+    fill_passes: int = setting(
+        2, lo=0, hi=10, doc="passes that close small holes of invalid pixels inside a face (0: off)"
+    )
+    fill_spread_mm: float = setting(
+        25.0, lo=0.0, hi=500.0, doc="the pixels around a hole must agree this well to fill it"
+    )
     outlier_delta_max: float = setting(
         5.0, lo=0.5, hi=100.0, doc="eq. 5 delta_max: robust z-score of a pixel beyond its nearest neighbour"
     )
@@ -28,6 +34,9 @@ class PreprocessParams:
     )
     outlier_min_sigma_mm: float = setting(
         4.0, lo=0.1, hi=100.0, doc="floor of the robust noise estimate used by eq. 5"
+    )
+    mixed_step_mm: float = setting(
+        40.0, lo=1.0, hi=1000.0, doc="a pixel between neighbours this much nearer and farther is mixed"
     )
     ransac_iterations: int = setting(128, lo=8, hi=10000, doc="floor-plane hypotheses")
     floor_threshold_mm: float = setting(
@@ -92,10 +101,10 @@ class FineParams:
     """§3.5: presence (eq. 18) and the per-parcel fit (eqs. 16–19)."""
 
     tau_mm: float = setting(40.0, lo=0.1, hi=1000.0, doc="first translation step")
-    tau_factor: float = setting(0.9, lo=0.1, hi=0.999, doc="translation step decay")
+    tau_factor: float = setting(0.95, lo=0.1, hi=0.999, doc="translation step decay")
     rho_deg: float = setting(20.0, lo=0.01, hi=90.0, doc="first rotation step")
-    rho_factor: float = setting(0.9, lo=0.1, hi=0.999, doc="rotation step decay")
-    max_iterations: int = setting(40, lo=1, hi=10000, doc="iteration limit")
+    rho_factor: float = setting(0.95, lo=0.1, hi=0.999, doc="rotation step decay")
+    max_iterations: int = setting(80, lo=1, hi=10000, doc="iteration limit")
     phi_a: float = setting(
         0.7, lo=0.0, hi=1.0, doc="eq. 18 phi_a: share of the expected top-face pixels needed"
     )
@@ -122,6 +131,9 @@ class VerifyParams:
     edge_margin_mm: float = setting(
         15.0, lo=0.0, hi=500.0, doc="parcel outlines are grown by this (fit error at edges)"
     )
+    hidden_margin_mm: float = setting(
+        40.0, lo=0.0, hi=500.0, doc="outlines of parcels below others (not fitted) are grown by this"
+    )
     deck_margin_mm: float = setting(
         120.0, lo=0.0, hi=1000.0, doc="the pallet deck is expected this far beyond the fitted footprint"
     )
@@ -129,7 +141,7 @@ class VerifyParams:
         150.0, lo=0.0, hi=2000.0, doc="points this far around the pallet are checked"
     )
     min_object_area_mm2: float = setting(
-        6000.0, lo=0.0, hi=1e7, doc="phi_v as an area: smaller unexplained blobs are noise"
+        4000.0, lo=0.0, hi=1e7, doc="phi_v as an area: smaller unexplained blobs are noise"
     )
 
 

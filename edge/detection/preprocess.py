@@ -9,6 +9,7 @@ that later stages can tell how many pixels *should* see a given face.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,9 @@ class GroundCloud:
         Pixels that delivered a point (valid and not an outlier).
     pixel_height : (rows * cols,) float
         Ground-frame height of each pixel's point, mm (nan where not usable).
+    mixed : (rows * cols,) bool
+        Usable pixels that look like a mix of a nearer and a farther surface
+        ("flying" pixels at edges, see :func:`mixed_pixels`).
     rotation : (3, 3) float
         Camera frame to ground frame rotation (rows are the ground axes).
     pixel_area_mm2_per_mm2 : float
@@ -58,6 +62,7 @@ class GroundCloud:
     camera: FloatArray
     usable: NDArray[np.bool_]
     pixel_height: FloatArray
+    mixed: NDArray[np.bool_]
     rotation: FloatArray
     pixel_area_mm2_per_mm2: float
 
@@ -68,6 +73,7 @@ class FrameStats:
     valid: int
     overexposed: int
     underexposed: int
+    filled: int
     outliers: int
     floor_inliers: int
     tilt_deg: float
@@ -103,6 +109,7 @@ def preprocess(
         valid=n_valid,
         overexposed=int((frame.z == OVEREXPOSED).sum()),
         underexposed=int((frame.z == UNDEREXPOSED).sum()),
+        filled=0,
         outliers=0,
         floor_inliers=0,
         tilt_deg=float("nan"),
@@ -115,11 +122,20 @@ def preprocess(
             f"(need {params.min_valid_fraction:.0%})", fail
         ), fail
 
-    outlier = significance_outliers(z_img * 1000.0, valid, params)
+    cam_points = frame.points().reshape(-1, 3) * 1000.0  # mm, camera frame
+    fit = _pinhole_fit(cam_points, valid.reshape(-1), rows, cols)
+    z_mm = np.where(valid, z_img * 1000.0, np.nan)
+    if params.fill_passes:
+        z_mm, filled = fill_holes(z_mm, valid, params)
+        if filled.any():
+            model_rays = _model_rays(fit, rows, cols)[filled.reshape(-1)]
+            cam_points[filled.reshape(-1)] = model_rays * (z_mm[filled] / model_rays[:, 2])[:, None]
+        valid = valid | filled
+        stats["filled"] = int(filled.sum())
+    outlier = significance_outliers(np.nan_to_num(z_mm, nan=-1.0), valid, params)
     usable = valid & ~outlier
     stats["outliers"] = int(outlier.sum())
 
-    cam_points = frame.points().reshape(-1, 3) * 1000.0  # mm, camera frame
     flat_usable = usable.reshape(-1)
     pts = cam_points[flat_usable]
     rng = np.random.default_rng(params.seed)
@@ -140,7 +156,6 @@ def preprocess(
 
     rotation, origin = ground_transform(normal, offset)
     ground = (pts - origin) @ rotation.T
-    fit = _pinhole_fit(cam_points, valid.reshape(-1), rows, cols)
     rays_cam = pixel_rays(cam_points, valid.reshape(-1), rows, cols, fit)
     pixel_height = np.full(n_pixels, np.nan)
     pixel_height[flat_usable] = ground[:, 2]
@@ -152,6 +167,10 @@ def preprocess(
         camera=(-origin) @ rotation.T,
         usable=flat_usable,
         pixel_height=pixel_height,
+        mixed=mixed_pixels(
+            np.where(usable, np.linalg.norm(cam_points, axis=1).reshape(rows, cols), np.nan),
+            params.mixed_step_mm,
+        ).reshape(-1),
         rotation=rotation,
         pixel_area_mm2_per_mm2=abs(fit[0] * fit[2]),
     )
@@ -199,6 +218,76 @@ def significance_outliers(
     return valid & (
         isolated | (score >= params.outlier_delta_max) | (score <= params.outlier_delta_min)
     )
+
+
+def fill_holes(
+    z_mm: FloatArray, valid: NDArray[np.bool_], params: PreprocessParams
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Fill small holes of invalid pixels inside a surface (tape, labels: over-exposure).
+
+    An invalid pixel is filled with the median of the valid pixels in its 5×5
+    window when there are enough of them, they agree within
+    ``fill_spread_mm`` and they lie on both sides of it (left and right, or
+    above and below), so that a hole inside a face is closed but nothing is
+    extrapolated beyond an edge. Holes wider than the window close over
+    ``fill_passes`` passes. Without this, a tape strip is a 50 mm gap in the
+    supporting points that a fit stepping across it cannot pass.
+
+    Returns the filled image and the mask of filled pixels.
+    """
+    rows, cols = z_mm.shape
+    z = z_mm.copy()
+    known = valid.copy()
+    filled = np.zeros_like(valid)
+    r = 2
+    for _ in range(params.fill_passes):
+        holes = np.argwhere(~known)
+        if holes.size == 0:
+            break
+        padded = np.pad(np.where(known, z, np.nan), r, constant_values=np.nan)
+        windows = np.lib.stride_tricks.sliding_window_view(padded, (2 * r + 1, 2 * r + 1))
+        win = windows[holes[:, 0], holes[:, 1]]  # (K, 5, 5)
+        ok = np.isfinite(win)
+        count = ok.sum(axis=(1, 2))
+        left, right = ok[:, :, :r].any(axis=(1, 2)), ok[:, :, r + 1 :].any(axis=(1, 2))
+        above, below = ok[:, :r, :].any(axis=(1, 2)), ok[:, r + 1 :, :].any(axis=(1, 2))
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows are rejected below
+            spread = np.nanmax(win, axis=(1, 2)) - np.nanmin(win, axis=(1, 2))
+            value = np.nanmedian(win.reshape(len(win), -1), axis=1)
+        take = (count >= 8) & ((left & right) | (above & below)) & (spread <= params.fill_spread_mm)
+        if not take.any():
+            break
+        hr, hc = holes[take, 0], holes[take, 1]
+        z[hr, hc] = value[take]
+        known[hr, hc] = True
+        filled[hr, hc] = True
+    return z, filled
+
+
+def mixed_pixels(range_mm: FloatArray, step_mm: float) -> NDArray[np.bool_]:
+    """Pixels whose distance lies between a clearly nearer and a clearly farther neighbour.
+
+    A PMD pixel that sees two surfaces (an edge and the floor behind it)
+    reports a distance in between: its point floats in mid-air beyond the
+    edge. Such a pixel has, among its eight neighbours, one nearer and one
+    farther by more than ``step_mm`` while its own distance lies between
+    them. The inside of a real object has no such neighbours.
+
+    Parameters
+    ----------
+    range_mm : (rows, cols) radial distances, nan where there is no point
+    """
+    rows, cols = range_mm.shape
+    padded = np.pad(range_mm, 1, constant_values=np.nan)
+    near = np.zeros((rows, cols), dtype=bool)
+    far = np.zeros((rows, cols), dtype=bool)
+    with np.errstate(invalid="ignore"):
+        for dr, dc in _NEIGHBOURS:
+            other = padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
+            near |= other < range_mm - step_mm
+            far |= other > range_mm + step_mm
+    return near & far
 
 
 def fit_floor_plane(
@@ -305,8 +394,12 @@ def pixel_rays(
     mean nothing) get the direction of a pinhole model fitted to the valid
     ones (``fit`` from :func:`_pinhole_fit`).
     """
+    rays = np.where(valid[:, None], cam_points, _model_rays(fit, rows, cols))
+    return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+
+
+def _model_rays(fit: tuple[float, float, float, float], rows: int, cols: int) -> FloatArray:
+    """Pinhole ray of every pixel, scaled to z = 1 (camera frame)."""
     a, b, c, d = fit
     r, col = np.divmod(np.arange(rows * cols), cols)
-    model = np.stack([a * col + b, c * r + d, np.ones(rows * cols)], axis=1)
-    rays = np.where(valid[:, None], cam_points, model)
-    return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+    return np.stack([a * col + b, c * r + d, np.ones(rows * cols)], axis=1)

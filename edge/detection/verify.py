@@ -60,7 +60,9 @@ def height_above_model(
     """
     idx = np.flatnonzero(solid)
     box_c = np.vstack([centers[idx], pallet_center[None]])
-    box_h = np.vstack([geom.half[idx] + params.edge_margin_mm,
+    # Hidden parcels keep the coarse pose and real stacks are not perfectly straight.
+    margin = np.where(geom.visible[idx], params.edge_margin_mm, params.hidden_margin_mm)
+    box_h = np.vstack([geom.half[idx] + margin[:, None],
                        geom.pallet_half[None] + params.deck_margin_mm])
     box_y = np.append(yaws[idx], pallet_yaw)
     z_lo = np.append(geom.bases[idx], 0.0)
@@ -88,9 +90,13 @@ def height_above_model(
 def unexplained_blobs(
     cloud: GroundCloud, above: FloatArray, in_roi: NDArray[np.bool_], params: VerifyParams
 ) -> list[UnexplainedBlob]:
-    """Connected groups of points more than phi_f in front of the model, largest first."""
+    """Connected groups of points more than phi_f in front of the model, largest first.
+
+    Mixed ("flying") pixels at edges are left out: they float beyond the
+    edge they partly see, and say nothing about an object.
+    """
     pts = cloud.points
-    bad = in_roi & (above > params.phi_f_mm)
+    bad = in_roi & (above > params.phi_f_mm) & ~cloud.mixed[cloud.pixel]
     if not bad.any():
         return []
     rows, cols = cloud.shape
@@ -106,6 +112,7 @@ def unexplained_blobs(
     areas = np.bincount(members, weights=area[bad], minlength=n + 1)
     # Only blobs that could matter are described one by one (noise makes many tiny ones).
     big = [lab for lab in range(1, n + 1) if areas[lab] >= params.min_object_area_mm2 / 4]
+    big = big if params.min_object_area_mm2 > 0 else list(range(1, n + 1))
     blobs = []
     for label in big:
         sel = bad & (point_label == label)

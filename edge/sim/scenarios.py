@@ -216,7 +216,7 @@ def build(spec: SceneSpec, seed: int) -> SimulatedScene:
         step = np.zeros(2)
         step[axis] = np.sign(outward[axis]) or 1.0
         target_p.center = target_p.center + step * spec.shift_mm
-        _push_clear(target_p, real, step)
+        _push_clear(target_p, real, outward)
         target = target_p.id
     elif spec.scenario == "rotate":
         target_p = _border_parcel(top_layer, "xy", rng)
@@ -306,7 +306,7 @@ def _border_parcel(layer: list[_RealParcel], axis: str, rng: np.random.Generator
     """A parcel on the outside of its layer along ``axis`` ("x", "y" or "xy": a corner)."""
     centre = np.mean([r.center for r in layer], axis=0)
     dist = np.abs(np.array([r.center for r in layer]) - centre)
-    extreme = dist >= dist.max(axis=0) - 1.0
+    extreme = dist >= dist.max(axis=0) - 30.0  # within jitter of the outermost
     if axis == "x":
         ok = extreme[:, 0]
     elif axis == "y":
@@ -325,19 +325,38 @@ def _outward(parcel: _RealParcel, layer: list[_RealParcel]) -> np.ndarray:
     return away / (np.linalg.norm(away) or 1.0)
 
 
-def _push_clear(moving: _RealParcel, parcels: list[_RealParcel], direction: np.ndarray) -> None:
-    """Move one parcel along ``direction`` until it no longer overlaps its layer (in place)."""
-    direction = direction / (np.linalg.norm(direction) or 1.0)
-    for _ in range(400):
-        depth = max(
-            (float(rect_penetration(moving.center, moving.size[:2], moving.yaw, o.center,
-                                    o.size[:2], o.yaw))
-             for o in parcels if o is not moving and abs(o.base - moving.base) <= 1.0),
+def _push_clear(moving: _RealParcel, parcels: list[_RealParcel], outward: np.ndarray) -> None:
+    """Move one parcel out of its layer's way, the shortest of a few outward ways (in place).
+
+    A parcel knocked out of place pushes itself clear of its neighbours: it
+    slides outward along x, along y, or along ``outward``, whichever is
+    shortest; the neighbours stay where they are.
+    """
+    others = [o for o in parcels if o is not moving and abs(o.base - moving.base) <= 1.0]
+
+    def depth(center: np.ndarray) -> float:
+        return max(
+            (float(rect_penetration(center, moving.size[:2], moving.yaw, o.center, o.size[:2],
+                                    o.yaw)) for o in others),
             default=0.0,
         )
-        if depth <= 0.0:
-            return
-        moving.center = moving.center + direction * min(depth + 0.5, 20.0)
+
+    ways = [np.array([np.sign(outward[0]) or 1.0, 0.0]), np.array([0.0, np.sign(outward[1]) or 1.0]),
+            outward / (np.linalg.norm(outward) or 1.0)]
+    best: np.ndarray | None = None
+    for way in ways:
+        center = moving.center.copy()
+        for _ in range(400):
+            d = depth(center)
+            if d <= 0.0:
+                break
+            center = center + way * min(d + 0.5, 20.0)
+        if depth(center) <= 0.0 and (
+            best is None or np.linalg.norm(center - moving.center) < np.linalg.norm(best - moving.center)
+        ):
+            best = center
+    if best is not None:
+        moving.center = best
 
 
 def _foreign(center: np.ndarray, base: float, rng: np.random.Generator,
