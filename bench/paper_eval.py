@@ -54,18 +54,22 @@ def yaw_error(a: float, b: float) -> float:
     return abs((a - b + 90.0) % 180.0 - 90.0)
 
 
-def parcel_errors(scene: SimulatedScene, result: Detection, ids: Iterable[str]) -> list[tuple[float, float, float]]:
+def parcel_errors(
+    scene: SimulatedScene, result: Detection, ids: Iterable[str]
+) -> list[tuple[float, float, float]]:
     """(xy, yaw, z) errors of the given parcels where both truth and detection have them."""
     out = []
     for pid in ids:
         truth = scene.truth.parcels[pid]
         found = result.parcel(pid)
         if truth.get("present") and found.present and found.visible:
-            out.append((
-                float(np.hypot(found.x_mm - truth["x_mm"], found.y_mm - truth["y_mm"])),
-                yaw_error(found.yaw_deg, truth["yaw_deg"]),
-                float(found.z_mm - truth["z_mm"]),
-            ))
+            out.append(
+                (
+                    float(np.hypot(found.x_mm - truth["x_mm"], found.y_mm - truth["y_mm"])),
+                    yaw_error(found.yaw_deg, truth["yaw_deg"]),
+                    float(found.z_mm - truth["z_mm"]),
+                )
+            )
     return out
 
 
@@ -85,16 +89,21 @@ def accuracy(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: 
     print(f"paper: xy {PAPER['xy']}, rotations {PAPER['rotation']}, z {PAPER['z']}\n")
     perturbations: list[tuple[str, dict[str, Any]]] = []
     for d in (50, 100, 150):
-        perturbations.append((f"shift x {d // 10} cm", {"scenario": "shift", "shift_axis": "x", "shift_mm": d}))
+        perturbations.append(
+            (f"shift x {d // 10} cm", {"scenario": "shift", "shift_axis": "x", "shift_mm": d})
+        )
     for d in (50, 100, 150):
-        perturbations.append((f"shift y {d // 10} cm", {"scenario": "shift", "shift_axis": "y", "shift_mm": d}))
+        perturbations.append(
+            (f"shift y {d // 10} cm", {"scenario": "shift", "shift_axis": "y", "shift_mm": d})
+        )
     for a in (5, 15, 30):
         perturbations.append((f"rotate {a}°", {"scenario": "rotate", "rotate_deg": a}))
-    header = ("| layers | displacement | runs | found | OK | xy mean | xy p95 | yaw mean | "
-              "yaw p95 | within 2° | z mean | z max |")
-    print(header)
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    totals: dict[str, list[float]] = {"xy": [], "yaw5": []}
+    print(
+        "| layers | displacement | runs | found | OK | xy mean | xy p95 | yaw mean | yaw p95 | "
+        "yaw ≤ 2° | yaw ≤ 5° | z mean | z max |"
+    )
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    totals: dict[str, list[float]] = {"xy": [], "yaw5": [], "big": []}
     k = 0
     for layers in (1, 2, 3):
         for label, kw in perturbations:
@@ -112,16 +121,25 @@ def accuracy(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: 
             yaw = [e[1] for e in errs]
             z = [abs(e[2]) for e in errs]
             within = sum(1 for v in yaw if v <= 2.0) / runs
+            within5 = sum(1 for v in yaw if v <= 5.0) / runs
             totals["xy"].extend(xy)
             if kw.get("rotate_deg") == 5:
                 totals["yaw5"].append(within)
-            print(f"| {layers} | {label} | {runs} | {found}/{runs} | {ok}/{runs} | "
-                  f"{np.mean(xy):.1f} | {p95(xy):.1f} | {np.mean(yaw):.2f} | {p95(yaw):.2f} | "
-                  f"{within:.0%} | {np.mean(z):.1f} | {max(z, default=float('nan')):.1f} |")
+            elif "rotate_deg" in kw:
+                totals["big"].append(within5)
+            print(
+                f"| {layers} | {label} | {runs} | {found}/{runs} | {ok}/{runs} | "
+                f"{np.mean(xy):.1f} | {p95(xy):.1f} | {np.mean(yaw):.2f} | {p95(yaw):.2f} | "
+                f"{within:.0%} | {within5:.0%} | {np.mean(z):.1f} | "
+                f"{max(z, default=float('nan')):.1f} |"
+            )
             sys.stdout.flush()
-    print(f"\nall displaced parcels: xy mean {np.mean(totals['xy']):.1f} mm, "
-          f"p95 {p95(totals['xy']):.1f} mm; 5° rotations found within 2°: "
-          f"{np.mean(totals['yaw5']):.0%}")
+    print(
+        f"\nall displaced parcels: xy mean {np.mean(totals['xy']):.1f} mm, "
+        f"p95 {p95(totals['xy']):.1f} mm; 5° rotations found within 2°: "
+        f"{np.mean(totals['yaw5']):.0%}; 15° and 30° rotations found within 5°: "
+        f"{np.mean(totals['big']):.0%}"
+    )
 
 
 def verdict_cases() -> list[tuple[str, str, SceneSpec]]:
@@ -160,16 +178,21 @@ def verdicts(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: 
                 reasons[code] = reasons.get(code, 0) + 1
         wrong = counts["NOK"] if expected == "OK" else counts["OK"]
         seen = ", ".join(f"{c} {n}" for c, n in sorted(reasons.items(), key=lambda x: -x[1]))
-        print(f"| {label} | {expected} | {runs} | {counts['OK']} | {counts['NOK']} | {wrong} | {seen} |")
+        ok, nok = counts["OK"], counts["NOK"]
+        print(f"| {label} | {expected} | {runs} | {ok} | {nok} | {wrong} | {seen} |")
         sys.stdout.flush()
     ok_total = confusion[("OK", "OK")] + confusion[("OK", "NOK")]
     nok_total = confusion[("NOK", "OK")] + confusion[("NOK", "NOK")]
     print("\n| truth \\ verdict | OK | NOK |\n|---|---:|---:|")
-    print(f"| OK load | {confusion[('OK', 'OK')]} | {confusion[('OK', 'NOK')]} (false NOK "
-          f"{confusion[('OK', 'NOK')] / ok_total:.1%}) |")
+    print(
+        f"| OK load | {confusion[('OK', 'OK')]} | {confusion[('OK', 'NOK')]} (false NOK "
+        f"{confusion[('OK', 'NOK')] / ok_total:.1%}) |"
+    )
     print(f"| NOK load | {confusion[('NOK', 'OK')]} (false OK) | {confusion[('NOK', 'NOK')]} |")
-    print(f"\nfalse OK: {confusion[('NOK', 'OK')]} of {nok_total}; "
-          f"false NOK: {confusion[('OK', 'NOK')]} of {ok_total}")
+    print(
+        f"\nfalse OK: {confusion[('NOK', 'OK')]} of {nok_total}; "
+        f"false NOK: {confusion[('OK', 'NOK')]} of {ok_total}"
+    )
 
 
 def runtime(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: int) -> None:
@@ -183,8 +206,10 @@ def runtime(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: i
             spec = SceneSpec(scenario="partial", layers=layers, picked=8 - top)
             times = _times(spec, range(seed0 + k * runs, seed0 + (k + 1) * runs), detector)
             k += 1
-            print(f"| 64x50 | {layers} | {top} | {runs} | {statistics.median(times):.1f} | "
-                  f"{max(times):.1f} |")
+            print(
+                f"| 64x50 | {layers} | {top} | {runs} | {statistics.median(times):.1f} | "
+                f"{max(times):.1f} |"
+            )
             sys.stdout.flush()
     for res in ("64x50", "200x200", "352x264"):
         spec = SceneSpec(scenario="clean", resolution=res)
@@ -195,7 +220,9 @@ def runtime(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: i
         sys.stdout.flush()
 
 
-def _times(spec: SceneSpec, seeds: range, detector: Callable[[SimulatedScene], Detection]) -> list[float]:
+def _times(
+    spec: SceneSpec, seeds: range, detector: Callable[[SimulatedScene], Detection]
+) -> list[float]:
     times = []
     for seed in seeds:
         scene = build(spec, seed)
@@ -206,7 +233,9 @@ def _times(spec: SceneSpec, seeds: range, detector: Callable[[SimulatedScene], D
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--runs", type=int, default=30, help="runs per table cell (paper: 30)")
     ap.add_argument("--part", choices=["accuracy", "verdicts", "runtime", "all"], default="all")
     ap.add_argument("--seed-base", type=int, default=BENCH_SEED_BASE)

@@ -79,10 +79,10 @@ def _convert(hint: Any, value: Any, meta: Mapping[str, Any], source: str, key: s
     if dataclasses.is_dataclass(hint):
         return build(hint, value, source, key)  # type: ignore[arg-type]
     if origin in (types.UnionType, typing.Union):
-        args = [a for a in get_args(hint) if a is not type(None)]
+        options = [a for a in get_args(hint) if a is not type(None)]
         if value is None:
             return None
-        return _convert(args[0], value, meta, source, key)
+        return _convert(options[0], value, meta, source, key)
     if origin is Literal:
         allowed = get_args(hint)
         if value not in allowed:
@@ -92,6 +92,7 @@ def _convert(hint: Any, value: Any, meta: Mapping[str, Any], source: str, key: s
         args = get_args(hint)
         if not isinstance(value, list | tuple):
             raise ConfigError(f"{where}: must be a list, got {value!r}")
+        item_types: list[Any]
         if len(args) == 2 and args[1] is Ellipsis:
             item_types = [args[0]] * len(value)
         else:
@@ -155,8 +156,14 @@ def defaults_yaml(cls: type, section: str) -> str:
                 if depth >= len(current) or current[depth] != group:
                     lines.append("  " * (depth + 1) + f"{group}:")
             current = groups
-        value = yaml.safe_dump(list(default) if isinstance(default, tuple) else default,
-                               default_flow_style=True).strip().removesuffix("\n...").strip()
+        value = (
+            yaml.safe_dump(
+                list(default) if isinstance(default, tuple) else default, default_flow_style=True
+            )
+            .strip()
+            .removesuffix("\n...")
+            .strip()
+        )
         comment = doc + (f" ({allowed})" if allowed else "")
         lines.append("  " * (len(groups) + 1) + f"{name}: {value}  # {comment}")
     return "\n".join(lines) + "\n"

@@ -11,11 +11,11 @@ the cell cycle.
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 from typing import ClassVar
 
 
-class FaultCode(str, Enum):
+class FaultCode(StrEnum):
     """What kind of fault an error is, as the cell reports it (PLC code, log, health).
 
     The PLC register map gives each a number; every error class below names

@@ -53,9 +53,7 @@ class Frame:
         return np.stack([self.x, self.y, self.z], axis=-1).astype(np.float64)
 
 
-def make_frame(
-    x: Any, y: Any, z: Any, amplitude: Any = None, source: str = "<frame>"
-) -> Frame:
+def make_frame(x: Any, y: Any, z: Any, amplitude: Any = None, source: str = "<frame>") -> Frame:
     """Validate arrays and build a :class:`Frame` (float32, one 2-D shape)."""
     arrays = {"z": z, "x": x, "y": y}  # z first: the others must match its shape
     if amplitude is not None:
@@ -71,9 +69,7 @@ def make_frame(
         if shape is None:
             shape = arr.shape
         elif arr.shape != shape:
-            raise FrameError(
-                f"{source}: '{key}': shape {arr.shape} differs from 'z' shape {shape}"
-            )
+            raise FrameError(f"{source}: '{key}': shape {arr.shape} differs from 'z' shape {shape}")
         checked[key] = np.ascontiguousarray(arr, dtype=np.float32)
     assert shape is not None
     if min(shape) < MIN_SIDE:

@@ -138,7 +138,11 @@ def wrap_full_turn_deg(angle_deg: ArrayLike) -> FloatArray:
 
 
 def segments_hit_rect(
-    start: ArrayLike, end: ArrayLike, center: ArrayLike, size: ArrayLike, yaw: ArrayLike,
+    start: ArrayLike,
+    end: ArrayLike,
+    center: ArrayLike,
+    size: ArrayLike,
+    yaw: ArrayLike,
     shrink: float = 0.0,
 ) -> NDArray[np.bool_]:
     """Whether 2-D segments ``start → end`` cross rectangles (Liang–Barsky clipping).
@@ -154,7 +158,9 @@ def segments_hit_rect(
 
     def local(p: FloatArray) -> FloatArray:
         d = p - center
-        return np.concatenate([c * d[..., :1] + s * d[..., 1:], -s * d[..., :1] + c * d[..., 1:]], -1)
+        return np.concatenate(
+            [c * d[..., :1] + s * d[..., 1:], -s * d[..., :1] + c * d[..., 1:]], -1
+        )
 
     p0, p1 = local(start), local(end)
     d = p1 - p0
@@ -202,8 +208,11 @@ def ray_boxes(
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     rx, ry = o[0] - center[:, 0:1], o[1] - center[:, 1:2]
     o_local = [c * rx + s * ry, -s * rx + c * ry, np.full_like(rx, o[2])]
-    d_local = [c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1],
-               np.broadcast_to(d[:, 2], (len(center), len(d)))]
+    d_local = [
+        c * d[:, 0] + s * d[:, 1],
+        -s * d[:, 0] + c * d[:, 1],
+        np.broadcast_to(d[:, 2], (len(center), len(d))),
+    ]
     lows = [-half[:, 0:1], -half[:, 1:2], np.asarray(z_lo, dtype=float)[:, None]]
     highs = [half[:, 0:1], half[:, 1:2], np.asarray(z_hi, dtype=float)[:, None]]
     near, far = [], []

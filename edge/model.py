@@ -116,7 +116,7 @@ class PalletModel:
         above = self.bases[None, :] >= self.tops[:, None] - CONTACT_TOLERANCE_MM
         covered = (depth > CONTACT_TOLERANCE_MM) & above
         np.fill_diagonal(covered, False)
-        return ~covered.any(axis=1)
+        return np.asarray(~covered.any(axis=1))
 
     def without(self, removed: Sequence[str]) -> PalletModel:
         """The model with some parcels removed (e.g. picked by the robot)."""
@@ -131,8 +131,12 @@ class PalletModel:
 def _pairwise_penetration(centers: FloatArray, sizes: FloatArray, yaws: FloatArray) -> FloatArray:
     """(n, n) footprint penetration depth between every pair of parcels."""
     return rect_penetration(
-        centers[:, None], sizes[:, None, :2], yaws[:, None],
-        centers[None, :], sizes[None, :, :2], yaws[None, :],
+        centers[:, None],
+        sizes[:, None, :2],
+        yaws[:, None],
+        centers[None, :],
+        sizes[None, :, :2],
+        yaws[None, :],
     )
 
 
@@ -189,9 +193,7 @@ def _number(value: Any, where: str, *, positive: bool = False, nonneg: bool = Fa
 def _vector(value: Any, length: int, where: str, *, positive: bool = False) -> tuple[float, ...]:
     if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != length:
         raise ModelError(f"{where}: must be a list of {length} numbers, got {value!r}")
-    return tuple(
-        _number(v, f"{where}[{i}]", positive=positive) for i, v in enumerate(value)
-    )
+    return tuple(_number(v, f"{where}[{i}]", positive=positive) for i, v in enumerate(value))
 
 
 def _parse_pallet(data: Any, source: str) -> PalletSpec:

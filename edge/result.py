@@ -14,18 +14,18 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 from edge.errors import EdgeError
 
 
-class Verdict(str, Enum):
+class Verdict(StrEnum):
     OK = "OK"
     NOK = "NOK"
 
 
-class ReasonCode(str, Enum):
+class ReasonCode(StrEnum):
     """Why a pallet is not OK. The first five are fixed by the interface spec."""
 
     PARCEL_MISSING = "PARCEL_MISSING"  # a visible parcel of the model is not there
@@ -147,8 +147,14 @@ def detection_from_dict(data: Any, source: str = "<result>") -> Detection:
             for p in data.get("parcels", [])
         )
         timing = {str(k): float(v) for k, v in data.get("timing_ms", {}).items()}
-        return Detection(str(data["pallet_id"]), verdict, reasons, parcels, timing,
-                         dict(data.get("diagnostics", {})))
+        return Detection(
+            str(data["pallet_id"]),
+            verdict,
+            reasons,
+            parcels,
+            timing,
+            dict(data.get("diagnostics", {})),
+        )
     except KeyError as err:
         raise EdgeError(f"{source}: missing field {err.args[0]!r}") from err
     except (TypeError, ValueError, AttributeError) as err:

@@ -13,8 +13,9 @@ from edge.errors import ConfigError
 
 
 def test_defaults_and_overrides() -> None:
-    params = build(DetectionParams, {"coarse": {"tau_mm": 30}, "placement": {"center_mm": [10, -5]}},
-                   "c.yaml")
+    params = build(
+        DetectionParams, {"coarse": {"tau_mm": 30}, "placement": {"center_mm": [10, -5]}}, "c.yaml"
+    )
     assert params.coarse.tau_mm == 30.0
     assert params.placement.center_mm == (10.0, -5.0)
     assert params.fine == DetectionParams().fine
@@ -24,10 +25,16 @@ def test_defaults_and_overrides() -> None:
     ("data", "message"),
     [
         ({"coarse": {"tau": 3}}, "c.yaml: coarse: unknown key(s) ['tau']"),
-        ({"coarse": {"tau_factor": 1.5}}, "c.yaml: coarse.tau_factor: must be in [0.1, 0.999], got 1.5"),
+        (
+            {"coarse": {"tau_factor": 1.5}},
+            "c.yaml: coarse.tau_factor: must be in [0.1, 0.999], got 1.5",
+        ),
         ({"fine": {"max_iterations": 2.5}}, "c.yaml: fine.max_iterations: must be a whole number"),
         ({"coarse": {"initialise": "yes"}}, "c.yaml: coarse.initialise: must be true or false"),
-        ({"placement": {"center_mm": [1]}}, "c.yaml: placement.center_mm: must be a list of 2 values"),
+        (
+            {"placement": {"center_mm": [1]}},
+            "c.yaml: placement.center_mm: must be a list of 2 values",
+        ),
         ({"limits": "strict"}, "c.yaml: limits: must be a mapping"),
     ],
 )

@@ -41,8 +41,14 @@ def test_other_resolutions_are_frames() -> None:
         (lambda a: a.update(z=a["z"].astype(np.int32)), "'z': dtype must be float32, got int32"),
         (lambda a: a.update(x=np.zeros((50, 63), np.float32)), "'x': shape (50, 63) differs"),
         (lambda a: a.update(z=np.zeros((3200,), np.float32)), "'z': must be 2-D"),
-        (lambda a: a["z"].__setitem__((4, 5), np.nan), "'z': 1 non-finite value(s), first at row 4, col 5"),
-        (lambda a: a["y"].__setitem__((2, 3), np.inf), "'y': 1 non-finite value(s), first at row 2, col 3"),
+        (
+            lambda a: a["z"].__setitem__((4, 5), np.nan),
+            "'z': 1 non-finite value(s), first at row 4, col 5",
+        ),
+        (
+            lambda a: a["y"].__setitem__((2, 3), np.inf),
+            "'y': 1 non-finite value(s), first at row 2, col 3",
+        ),
     ],
 )
 def test_malformed_frames_name_the_problem(tmp_path: Path, change, message: str) -> None:  # type: ignore[no-untyped-def]

@@ -89,19 +89,33 @@ def test_segment_hits_rect_agrees_with_sampling(x0, y0, x1, y1, cx, cy, w, h, ya
 def test_ray_boxes_top_and_side() -> None:
     origin = np.array([0.0, 0.0, 1000.0])
     dirs = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.6, 0.0, -0.8]])
-    t, axis = ray_boxes(origin, dirs, np.array([[0.0, 0.0]]), np.array([[100.0, 100.0]]),
-                        np.array([0.0]), np.array([0.0]), np.array([500.0]))
+    t, axis = ray_boxes(
+        origin,
+        dirs,
+        np.array([[0.0, 0.0]]),
+        np.array([[100.0, 100.0]]),
+        np.array([0.0]),
+        np.array([0.0]),
+        np.array([500.0]),
+    )
     assert t[0, 0] == pytest.approx(500.0) and axis[0, 0] == 2  # straight down onto the top
     assert np.isinf(t[0, 1])  # horizontal ray above the box
     # The slanted ray meets the top plane at x = 375: beyond the box, so it misses.
     assert np.isinf(t[0, 2])
-    t2, axis2 = ray_boxes(np.array([-300.0, 0.0, 200.0]), np.array([[1.0, 0.0, 0.0]]),
-                          np.array([[0.0, 0.0]]), np.array([[100.0, 100.0]]), np.array([0.3]),
-                          np.array([0.0]), np.array([500.0]))
+    t2, axis2 = ray_boxes(
+        np.array([-300.0, 0.0, 200.0]),
+        np.array([[1.0, 0.0, 0.0]]),
+        np.array([[0.0, 0.0]]),
+        np.array([[100.0, 100.0]]),
+        np.array([0.3]),
+        np.array([0.0]),
+        np.array([500.0]),
+    )
     assert axis2[0, 0] in (0, 1) and 180 < t2[0, 0] < 230  # through a side face
 
 
-@pytest.mark.parametrize(("angle", "expected"), [(0, 0), (90, 90), (-90, 90), (91, -89), (180, 0),
-                                                 (-135, 45), (270, 90)])
+@pytest.mark.parametrize(
+    ("angle", "expected"), [(0, 0), (90, 90), (-90, 90), (91, -89), (180, 0), (-135, 45), (270, 90)]
+)
 def test_wrap_half_turn(angle: float, expected: float) -> None:
     assert float(wrap_half_turn_deg(angle)) == pytest.approx(expected)

@@ -14,8 +14,13 @@ from edge.model import load_model, model_to_dict, parse_model, save_model
 
 def layer(base: float = 0.0, prefix: str = "A") -> list[dict[str, Any]]:
     return [
-        {"id": f"{prefix}{i}", "size_mm": [400, 300, 260], "center_mm": [200 + 400 * i, 150],
-         "yaw_deg": 0, "base_mm": base}
+        {
+            "id": f"{prefix}{i}",
+            "size_mm": [400, 300, 260],
+            "center_mm": [200 + 400 * i, 150],
+            "yaw_deg": 0,
+            "base_mm": base,
+        }
         for i in range(3)
     ]
 
@@ -38,14 +43,29 @@ def test_parse_defaults_and_round_trip(tmp_path: Path) -> None:
     ("mutate", "message"),
     [
         (lambda p: p[1].update(id="A0"), "parcel A0 (parcels[1]).id: duplicate of parcels[0]"),
-        (lambda p: p[0].update(size_mm=[400, 0, 260]), "parcel A0 (parcels[0]).size_mm[1]: must be positive"),
-        (lambda p: p[0].update(size_mm=[400, 300]), "parcel A0 (parcels[0]).size_mm: must be a list of 3"),
-        (lambda p: p[2].update(center_mm=[float("nan"), 1]), "parcel A2 (parcels[2]).center_mm[0]: must be finite"),
+        (
+            lambda p: p[0].update(size_mm=[400, 0, 260]),
+            "parcel A0 (parcels[0]).size_mm[1]: must be positive",
+        ),
+        (
+            lambda p: p[0].update(size_mm=[400, 300]),
+            "parcel A0 (parcels[0]).size_mm: must be a list of 3",
+        ),
+        (
+            lambda p: p[2].update(center_mm=[float("nan"), 1]),
+            "parcel A2 (parcels[2]).center_mm[0]: must be finite",
+        ),
         (lambda p: p[0].update(yaw_deg="ten"), "parcel A0 (parcels[0]).yaw_deg: must be a number"),
         (lambda p: p[1].pop("center_mm"), "parcel A1 (parcels[1]).center_mm: missing"),
         (lambda p: p[1].update(colour="red"), "parcel A1 (parcels[1]): unknown key(s) ['colour']"),
-        (lambda p: p[1].update(center_mm=[350, 150]), "parcel A1 (parcels[1]): interpenetrates parcel A0"),
-        (lambda p: p[2].update(center_mm=[1500, 150]), "parcel A2 (parcels[2]).center_mm: footprint reaches"),
+        (
+            lambda p: p[1].update(center_mm=[350, 150]),
+            "parcel A1 (parcels[1]): interpenetrates parcel A0",
+        ),
+        (
+            lambda p: p[2].update(center_mm=[1500, 150]),
+            "parcel A2 (parcels[2]).center_mm: footprint reaches",
+        ),
         (lambda p: p[0].update(base_mm=-5), "parcel A0 (parcels[0]).base_mm: must not be negative"),
     ],
 )
@@ -64,10 +84,13 @@ def test_touching_parcels_are_fine_and_stacking_is_not_interpenetration() -> Non
     assert list(model.visible) == [False] * 3 + [True] * 3
 
 
-@pytest.mark.parametrize(("top_x", "expected"), [
-    (600.5, {"A0": True, "A1": False, "A2": True, "T": True}),  # 0.5 mm onto A2: touching
-    (602.0, {"A0": True, "A1": False, "A2": False, "T": True}),  # 2 mm onto A2: covered
-])
+@pytest.mark.parametrize(
+    ("top_x", "expected"),
+    [
+        (600.5, {"A0": True, "A1": False, "A2": True, "T": True}),  # 0.5 mm onto A2: touching
+        (602.0, {"A0": True, "A1": False, "A2": False, "T": True}),  # 2 mm onto A2: covered
+    ],
+)
 def test_visibility_follows_the_spec(top_x: float, expected: dict[str, bool]) -> None:
     """Covered means: a parcel at or above its top overlaps its footprint by more than 1 mm."""
     parcels = layer() + [
@@ -78,10 +101,18 @@ def test_visibility_follows_the_spec(top_x: float, expected: dict[str, bool]) ->
 
 
 def test_either_orientation_is_the_same_footprint() -> None:
-    a = parse_model(model_data([{"id": "P", "size_mm": [400, 300, 260], "center_mm": [600, 400],
-                                 "yaw_deg": 90}]), "a")
-    b = parse_model(model_data([{"id": "P", "size_mm": [300, 400, 260], "center_mm": [600, 400],
-                                 "yaw_deg": 0}]), "b")
+    a = parse_model(
+        model_data(
+            [{"id": "P", "size_mm": [400, 300, 260], "center_mm": [600, 400], "yaw_deg": 90}]
+        ),
+        "a",
+    )
+    b = parse_model(
+        model_data(
+            [{"id": "P", "size_mm": [300, 400, 260], "center_mm": [600, 400], "yaw_deg": 0}]
+        ),
+        "b",
+    )
     from edge.geometry import rect_corners
 
     ca = rect_corners(a.centers[0], a.sizes[0, :2], a.yaws[0])

@@ -18,9 +18,7 @@ from edge import __version__
 from edge.errors import EdgeError
 
 # Sub-command modules, in the order ``edge --help`` lists them.
-COMMAND_MODULES = (
-    "edge.cli.detection",
-)
+COMMAND_MODULES = ("edge.cli.detection",)
 
 EXIT_ERROR = 2
 
@@ -32,7 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"edge {__version__}")
     parser.add_argument(
-        "--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+        "--log-level",
+        default="WARNING",
+        choices=["DEBUG", "INFO", "WARNING", "ERROR"],
         help="log level for messages on stderr (default WARNING)",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)

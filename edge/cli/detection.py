@@ -18,8 +18,13 @@ from edge.result import Detection
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("detect", help="detect a pallet load in recorded frames")
     p.add_argument("--model", required=True, type=Path, help="pallet model (.yaml or .json)")
-    p.add_argument("--frame", required=True, type=Path, action="append",
-                   help="frame file (.npz); repeat for several frames of the same pallet")
+    p.add_argument(
+        "--frame",
+        required=True,
+        type=Path,
+        action="append",
+        help="frame file (.npz); repeat for several frames of the same pallet",
+    )
     p.add_argument("--config", type=Path, help="configuration file (its 'detection' section)")
     p.add_argument("--json", action="store_true", help="one JSON result per line on stdout")
     p.set_defaults(func=cmd_detect)
@@ -54,8 +59,10 @@ def cmd_detect(args: argparse.Namespace) -> int:
 
 def summary(result: Detection, source: str) -> str:
     """A few lines for a person: verdict, reasons, the visible parcels."""
-    lines = [f"{source}: pallet {result.pallet_id}: {result.verdict.value} "
-             f"({result.timing_ms.get('total', 0.0):.1f} ms)"]
+    lines = [
+        f"{source}: pallet {result.pallet_id}: {result.verdict.value} "
+        f"({result.timing_ms.get('total', 0.0):.1f} ms)"
+    ]
     for r in result.reasons:
         who = f" {r.parcel}" if r.parcel else ""
         lines.append(f"  {r.code.value}{who}: {r.detail}")
@@ -64,8 +71,10 @@ def summary(result: Detection, source: str) -> str:
         if not p.visible:
             continue
         state = "" if p.present else "  (not found)"
-        lines.append(f"  {p.id:<8}{p.x_mm:8.1f} {p.y_mm:8.1f} {p.z_mm:8.1f} {p.yaw_deg:8.2f} "
-                      f"{p.dx_mm:7.1f} {p.dy_mm:7.1f} {p.dyaw_deg:8.2f}{state}")
+        lines.append(
+            f"  {p.id:<8}{p.x_mm:8.1f} {p.y_mm:8.1f} {p.z_mm:8.1f} {p.yaw_deg:8.2f} "
+            f"{p.dx_mm:7.1f} {p.dy_mm:7.1f} {p.dyaw_deg:8.2f}{state}"
+        )
     hidden = sum(1 for p in result.parcels if not p.visible)
     if hidden:
         lines.append(f"  ({hidden} parcels below the visible ones)")
@@ -96,10 +105,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from edge.sim.scenarios import SceneSpec, build
 
     spec = SceneSpec(
-        scenario=args.scenario, layers=args.layers, pattern=args.pattern,
-        interlocked=args.interlocked, resolution=args.resolution, tilt_deg=args.tilt_deg,
-        offset_mm=args.offset_mm, tape=args.tape, shift_mm=args.shift_mm,
-        shift_axis=args.shift_axis, rotate_deg=args.rotate_deg,
+        scenario=args.scenario,
+        layers=args.layers,
+        pattern=args.pattern,
+        interlocked=args.interlocked,
+        resolution=args.resolution,
+        tilt_deg=args.tilt_deg,
+        offset_mm=args.offset_mm,
+        tape=args.tape,
+        shift_mm=args.shift_mm,
+        shift_axis=args.shift_axis,
+        rotate_deg=args.rotate_deg,
     )
     args.out.mkdir(parents=True, exist_ok=True)
     for k in range(args.count):
@@ -109,6 +125,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         save_frame(scene.frame, args.out / f"{stem}frame.npz")
         save_model(scene.model, args.out / f"{stem}model.yaml")
         (args.out / f"{stem}truth.json").write_text(json.dumps(scene.truth.to_dict(), indent=1))
-        print(f"{args.out / (stem + 'frame.npz')}: {args.scenario} seed {seed}, "
-              f"expected {scene.truth.expected_verdict}", file=sys.stderr)
+        print(
+            f"{args.out / (stem + 'frame.npz')}: {args.scenario} seed {seed}, "
+            f"expected {scene.truth.expected_verdict}",
+            file=sys.stderr,
+        )
     return 0

@@ -46,8 +46,12 @@ def discard_above_cloud(
 def visible_among(geom: ModelGeometry, kept: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """Visibility (spec definition) within the parcels that are kept."""
     depth = rect_penetration(
-        geom.centers[:, None], 2 * geom.half[:, None], geom.yaws[:, None],
-        geom.centers[None, :], 2 * geom.half[None, :], geom.yaws[None, :],
+        geom.centers[:, None],
+        2 * geom.half[:, None],
+        geom.yaws[:, None],
+        geom.centers[None, :],
+        2 * geom.half[None, :],
+        geom.yaws[None, :],
     )
     above = geom.bases[None, :] >= geom.tops[:, None] - CONTACT_TOLERANCE_MM
     covered = (depth > CONTACT_TOLERANCE_MM) & above & kept[None, :]
@@ -98,8 +102,9 @@ def coarse_fit(
         poses: FloatArray, only: list[Band] | None = None
     ) -> tuple[NDArray[np.int_], FloatArray, NDArray[np.bool_]]:
         centers, yaws = place(geom, poses)
-        count, cost = support_scores(xy, bands if only is None else only, centers, yaws,
-                                     geom.half, len(points))
+        count, cost = support_scores(
+            xy, bands if only is None else only, centers, yaws, geom.half, len(points)
+        )
         corners, _ = place(geom, poses, corners_local)
         in_cloud = np.all((corners >= lo) & (corners <= hi), axis=(1, 2))
         shift = np.hypot(poses[:, 0] - nominal.x, poses[:, 1] - nominal.y)
@@ -122,16 +127,24 @@ def coarse_fit(
     iterations = 0
     for iterations in range(1, coarse.max_iterations + 1):  # noqa: B007 - reported below
         steps = np.array(
-            [[0, 0, 0], [tau, 0, 0], [-tau, 0, 0], [0, tau, 0], [0, -tau, 0], [0, 0, rho],
-             [0, 0, -rho]]
+            [
+                [0, 0, 0],
+                [tau, 0, 0],
+                [-tau, 0, 0],
+                [0, tau, 0],
+                [0, -tau, 0],
+                [0, 0, rho],
+                [0, 0, -rho],
+            ]
         )
         cands = pose[None, :] + steps
         # Points further from every face edge than any candidate moves an edge keep their
         # status; they add the same to every candidate's score, so only the rest is scored.
         bound = tau + rho * reach + 1.0
         centers, yaws = place(geom, pose[None, :])
-        count, cost, ok = evaluate(cands, _near_edges(xy, bands, centers[0], yaws[0], geom.half,
-                                                      bound))
+        count, cost, ok = evaluate(
+            cands, _near_edges(xy, bands, centers[0], yaws[0], geom.half, bound)
+        )
         ok[0] = True
         pose = cands[select_best(count, cost, ok)]
         tau *= coarse.tau_factor

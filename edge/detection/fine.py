@@ -73,17 +73,23 @@ def expected_pixels(
             out.append(pix)
             continue
         blockers = np.flatnonzero(occluders & (geom.tops > geom.tops[i] + 1.0))
-        blocked = np.zeros(pix.size, dtype=bool)
+        blocked: NDArray[np.bool_] = np.zeros(pix.size, dtype=bool)
         if blockers.size:
             r = rays[pix]
             hi = geom.tops[blockers][:, None]
             lo = np.maximum(geom.bases[blockers], geom.tops[i])[:, None]
             p_hi = cam[:2] + ((hi - cam[2]) / r[None, :, 2])[..., None] * r[None, :, :2]
             p_lo = cam[:2] + ((lo - cam[2]) / r[None, :, 2])[..., None] * r[None, :, :2]
-            blocked = segments_hit_rect(
-                p_hi, p_lo, centers[blockers][:, None], 2 * geom.half[blockers][:, None],
-                yaws[blockers][:, None], shrink=OCCLUSION_SHRINK_MM,
-            ).any(axis=0)
+            blocked = np.asarray(
+                segments_hit_rect(
+                    p_hi,
+                    p_lo,
+                    centers[blockers][:, None],
+                    2 * geom.half[blockers][:, None],
+                    yaws[blockers][:, None],
+                    shrink=OCCLUSION_SHRINK_MM,
+                ).any(axis=0)
+            )
         out.append(pix[cloud.usable[pix] & ~blocked])
     return out
 
@@ -123,7 +129,10 @@ def presence(
     pixels = expected_pixels(cloud, geom, centers, yaws, which, occluders)
     expected = np.array([len(p) for p in pixels], dtype=int)
     covered = np.array(
-        [int((cloud.pixel_height[p] > geom.tops[i] + phi_c).sum()) for p, i in zip(pixels, which, strict=True)],
+        [
+            int((cloud.pixel_height[p] > geom.tops[i] + phi_c).sum())
+            for p, i in zip(pixels, which, strict=True)
+        ],
         dtype=int,
     )
     seen = expected >= params.min_expected_pixels
@@ -193,13 +202,26 @@ def fine_fit(
             # than that from every edge keep their status and add the same to each candidate
             # of their parcel, so only the points near the edges are scored.
             k = np.arange(RESELECT_EVERY)
-            bound = float(np.sum(tau * params.tau_factor**k) + radius.max() * np.sum(
-                rho * params.rho_factor**k)) + 1.0
-            px, py, perr, mask = _gather(pts, bands, centers[idx], yaws[idx], half, bound,
-                                         geom.tops[idx])
+            bound = (
+                float(
+                    np.sum(tau * params.tau_factor**k)
+                    + radius.max() * np.sum(rho * params.rho_factor**k)
+                )
+                + 1.0
+            )
+            px, py, perr, mask = _gather(
+                pts, bands, centers[idx], yaws[idx], half, bound, geom.tops[idx]
+            )
         steps = np.array(
-            [[0, 0, 0], [tau, 0, 0], [-tau, 0, 0], [0, tau, 0], [0, -tau, 0], [0, 0, rho],
-             [0, 0, -rho]]
+            [
+                [0, 0, 0],
+                [tau, 0, 0],
+                [-tau, 0, 0],
+                [0, tau, 0],
+                [0, -tau, 0],
+                [0, 0, rho],
+                [0, 0, -rho],
+            ]
         )
         cc = centers[idx][:, None, :] + steps[None, :, :2]  # (R, 7, 2)
         cy = yaws[idx][:, None] + steps[None, :, 2]  # (R, 7)
@@ -216,15 +238,24 @@ def fine_fit(
 
         # inrange: the face's bounding box stays within the cloud's.
         ac, as_ = np.abs(cos[..., 0]), np.abs(sin[..., 0])
-        ext = np.stack([half[:, None, 0] * ac + half[:, None, 1] * as_,
-                        half[:, None, 0] * as_ + half[:, None, 1] * ac], axis=-1)
+        ext = np.stack(
+            [
+                half[:, None, 0] * ac + half[:, None, 1] * as_,
+                half[:, None, 0] * as_ + half[:, None, 1] * ac,
+            ],
+            axis=-1,
+        )
         allowed = np.all((cc - ext >= lo) & (cc + ext <= hi), axis=2)
         travel = cc - start_c[:, None, :]
         allowed &= np.einsum("rcd,rcd->rc", travel, travel) <= params.max_travel_mm**2
         allowed &= np.abs(cy - start_y[:, None]) <= max_turn
         depth = rect_penetration(
-            cc[:, :, None, :], 2 * half[:, None, None, :], cy[:, :, None],
-            centers[others][None, None], 2 * geom.half[others][None, None], yaws[others][None, None],
+            cc[:, :, None, :],
+            2 * half[:, None, None, :],
+            cy[:, :, None],
+            centers[others][None, None],
+            2 * geom.half[others][None, None],
+            yaws[others][None, None],
         )  # (R, 7, blockers)
         collides = ((depth > params.contact_tolerance_mm) & can_collide[:, None, :]).any(axis=2)
         allowed &= ~collides
@@ -237,8 +268,9 @@ def fine_fit(
         new_y[idx] = cy[np.arange(len(idx)), best]
         moved = best != 0
         if moved.any():
-            _undo_collisions(new_c, new_y, centers, yaws, idx, others, moved, can_collide, geom,
-                             params)
+            _undo_collisions(
+                new_c, new_y, centers, yaws, idx, others, moved, can_collide, geom, params
+            )
         centers, yaws = new_c, new_y
         tau *= params.tau_factor
         rho *= params.rho_factor
@@ -294,8 +326,12 @@ def _undo_collisions(
     """Parcels that moved in the same iteration into each other go back (in place)."""
     for _ in range(len(idx)):
         depth = rect_penetration(
-            new_c[idx][:, None], 2 * geom.half[idx][:, None], new_y[idx][:, None],
-            new_c[others][None], 2 * geom.half[others][None], new_y[others][None],
+            new_c[idx][:, None],
+            2 * geom.half[idx][:, None],
+            new_y[idx][:, None],
+            new_c[others][None],
+            2 * geom.half[others][None],
+            new_y[others][None],
         )
         clash = (depth > params.contact_tolerance_mm) & can_collide
         culprits = clash.any(axis=1) & moved

@@ -27,16 +27,25 @@ class PreprocessParams:
         25.0, lo=0.0, hi=500.0, doc="the pixels around a hole must agree this well to fill it"
     )
     outlier_delta_max: float = setting(
-        5.0, lo=0.5, hi=100.0, doc="eq. 5 delta_max: robust z-score of a pixel beyond its nearest neighbour"
+        5.0,
+        lo=0.5,
+        hi=100.0,
+        doc="eq. 5 delta_max: robust z-score of a pixel beyond its nearest neighbour",
     )
     outlier_delta_min: float = setting(
-        -5.0, lo=-100.0, hi=-0.5, doc="eq. 5 delta_min: robust z-score of a pixel in front of its nearest neighbour"
+        -5.0,
+        lo=-100.0,
+        hi=-0.5,
+        doc="eq. 5 delta_min: robust z-score of a pixel in front of its nearest neighbour",
     )
     outlier_min_sigma_mm: float = setting(
         4.0, lo=0.1, hi=100.0, doc="floor of the robust noise estimate used by eq. 5"
     )
     mixed_step_mm: float = setting(
-        40.0, lo=1.0, hi=1000.0, doc="a pixel between neighbours this much nearer and farther is mixed"
+        40.0,
+        lo=1.0,
+        hi=1000.0,
+        doc="a pixel between neighbours this much nearer and farther is mixed",
     )
     ransac_iterations: int = setting(128, lo=8, hi=10000, doc="floor-plane hypotheses")
     floor_threshold_mm: float = setting(
@@ -49,9 +58,14 @@ class PreprocessParams:
         0.05, lo=0.0, hi=1.0, doc="share of all pixels the floor must cover, else BAD_FRAME"
     )
     max_beyond_fraction: float = setting(
-        0.02, lo=0.0, hi=1.0, doc="share of points allowed behind a floor candidate (rejects layer tops)"
+        0.02,
+        lo=0.0,
+        hi=1.0,
+        doc="share of points allowed behind a floor candidate (rejects layer tops)",
     )
-    seed: int = setting(0, lo=0, hi=2**31 - 1, doc="seed of the RANSAC sampler (runs are reproducible)")
+    seed: int = setting(
+        0, lo=0, hi=2**31 - 1, doc="seed of the RANSAC sampler (runs are reproducible)"
+    )
 
 
 @dataclass(frozen=True)
@@ -62,7 +76,10 @@ class PlacementParams:
         (0.0, 0.0), doc="expected pallet centre in the ground frame"
     )
     yaw_deg: float = setting(
-        0.0, lo=-180.0, hi=180.0, doc="expected angle of the pallet's x axis (180 for a turned pallet)"
+        0.0,
+        lo=-180.0,
+        hi=180.0,
+        doc="expected angle of the pallet's x axis (180 for a turned pallet)",
     )
     search_mm: float = setting(
         300.0, lo=0.0, hi=2000.0, doc="coarse fit: largest translation from the expected placement"
@@ -126,16 +143,25 @@ class VerifyParams:
     """§3.6 (eqs. 20–22): is there anything the fitted model does not explain?"""
 
     phi_f_mm: float = setting(
-        60.0, lo=1.0, hi=1000.0, doc="phi_f: a point this far above the expected surface is unexplained"
+        60.0,
+        lo=1.0,
+        hi=1000.0,
+        doc="phi_f: a point this far above the expected surface is unexplained",
     )
     edge_margin_mm: float = setting(
         15.0, lo=0.0, hi=500.0, doc="parcel outlines are grown by this (fit error at edges)"
     )
     hidden_margin_mm: float = setting(
-        40.0, lo=0.0, hi=500.0, doc="outlines of parcels below others (not fitted) are grown by this"
+        40.0,
+        lo=0.0,
+        hi=500.0,
+        doc="outlines of parcels below others (not fitted) are grown by this",
     )
     deck_margin_mm: float = setting(
-        120.0, lo=0.0, hi=1000.0, doc="the pallet deck is expected this far beyond the fitted footprint"
+        120.0,
+        lo=0.0,
+        hi=1000.0,
+        doc="the pallet deck is expected this far beyond the fitted footprint",
     )
     roi_margin_mm: float = setting(
         150.0, lo=0.0, hi=2000.0, doc="points this far around the pallet are checked"

@@ -43,9 +43,7 @@ class _Clock:
         return {"total": (time.perf_counter() - self.start) * 1000.0, **self.laps}
 
 
-def detect(
-    frame: Frame, model: PalletModel, params: DetectionParams = DEFAULT_PARAMS
-) -> Detection:
+def detect(frame: Frame, model: PalletModel, params: DetectionParams = DEFAULT_PARAMS) -> Detection:
     """Find every visible parcel of ``model`` in ``frame`` and decide OK / NOK.
 
     Returns a :class:`Detection` in the ground frame (mm, degrees). A frame
@@ -69,8 +67,15 @@ def detect(
     candidates = np.flatnonzero(visible & coarse.kept)
     hidden = ~visible & coarse.kept
     first = presence(
-        cloud, geom, centers_c, yaws_c, candidates, hidden | (visible & coarse.kept), phi_c,
-        params.fine.phi_a_initial, params.fine,
+        cloud,
+        geom,
+        centers_c,
+        yaws_c,
+        candidates,
+        hidden | (visible & coarse.kept),
+        phi_c,
+        params.fine.phi_a_initial,
+        params.fine,
     )
     detected = np.zeros(len(model), dtype=bool)
     detected[candidates] = first.present
@@ -78,7 +83,14 @@ def detect(
         cloud, geom, centers_c, yaws_c, detected, hidden | detected, phi_c, params.fine
     )
     final = presence(
-        cloud, geom, centers_f, yaws_f, candidates, hidden | detected, phi_c, params.fine.phi_a,
+        cloud,
+        geom,
+        centers_f,
+        yaws_f,
+        candidates,
+        hidden | detected,
+        phi_c,
+        params.fine.phi_a,
         params.fine,
     )
     present = np.zeros(len(model), dtype=bool)
@@ -94,8 +106,19 @@ def detect(
     blobs = unexplained_blobs(cloud, above, in_roi, params.verify)
     clock.lap("verify")
 
-    reasons = _reasons(model, geom, params, coarse, nominal.as_array(), candidates, final,
-                       centers_c, yaws_c, centers_f, yaws_f)
+    reasons = _reasons(
+        model,
+        geom,
+        params,
+        coarse,
+        nominal.as_array(),
+        candidates,
+        final,
+        centers_c,
+        yaws_c,
+        centers_f,
+        yaws_f,
+    )
     for blob in [b for b in blobs if b.area_mm2 >= params.verify.min_object_area_mm2][
         :MAX_OBJECT_REASONS
     ]:
@@ -106,8 +129,9 @@ def detect(
                 f"{blob.height_above_mm:.0f} mm above the expected surface",
             )
         )
-    parcels = _parcel_results(model, geom, visible, coarse.kept, candidates, final,
-                              centers_c, yaws_c, centers_f, yaws_f)
+    parcels = _parcel_results(
+        model, geom, visible, coarse.kept, candidates, final, centers_c, yaws_c, centers_f, yaws_f
+    )
     verdict = Verdict.OK if not reasons else Verdict.NOK
     diagnostics: dict[str, Any] = {
         "frame": stats.to_dict(),
@@ -116,12 +140,19 @@ def detect(
             "y_mm": round(float(pallet_center[1]), 1),
             "yaw_deg": round(float(np.degrees(coarse.pose.yaw)), 2),
         },
-        "coarse": {"iterations": coarse.iterations, "support": coarse.support,
-                   "upper_bound_mm": round(coarse.upper_bound_mm, 1)},
+        "coarse": {
+            "iterations": coarse.iterations,
+            "support": coarse.support,
+            "upper_bound_mm": round(coarse.upper_bound_mm, 1),
+        },
         "fine": {"iterations": fine_iterations},
         "unexplained": [
-            {"area_cm2": round(b.area_mm2 / 100, 1), "x_mm": round(b.x_mm, 1),
-             "y_mm": round(b.y_mm, 1), "above_mm": round(b.height_above_mm, 1)}
+            {
+                "area_cm2": round(b.area_mm2 / 100, 1),
+                "x_mm": round(b.x_mm, 1),
+                "y_mm": round(b.y_mm, 1),
+                "above_mm": round(b.height_above_mm, 1),
+            }
             for b in blobs[:MAX_OBJECT_REASONS]
         ],
     }
@@ -147,52 +178,74 @@ def _reasons(
     offset_mm = float(np.hypot(*(pose[:2] - nominal[:2])))
     turn_deg = float(abs(wrap_full_turn_deg(np.degrees(pose[2] - nominal[2]))))
     if offset_mm > params.placement.limit_mm or turn_deg > params.placement.limit_deg:
-        reasons.append(Reason(
-            ReasonCode.PLACEMENT_LIMIT,
-            detail=f"load is {offset_mm:.0f} mm / {turn_deg:.1f}° from its expected placement "
-            f"(limits {params.placement.limit_mm:.0f} mm / {params.placement.limit_deg:.0f}°)",
-        ))
+        reasons.append(
+            Reason(
+                ReasonCode.PLACEMENT_LIMIT,
+                detail=f"load is {offset_mm:.0f} mm / {turn_deg:.1f}° from its expected placement "
+                f"(limits {params.placement.limit_mm:.0f} mm / {params.placement.limit_deg:.0f}°)",
+            )
+        )
     for i in np.flatnonzero(geom.visible & ~coarse.kept):
-        reasons.append(Reason(
-            ReasonCode.PARCEL_MISSING, model.parcels[i].id,
-            f"its top at {geom.tops[i]:.0f} mm is above everything seen "
-            f"({coarse.upper_bound_mm:.0f} mm)",
-        ))
+        reasons.append(
+            Reason(
+                ReasonCode.PARCEL_MISSING,
+                model.parcels[i].id,
+                f"its top at {geom.tops[i]:.0f} mm is above everything seen "
+                f"({coarse.upper_bound_mm:.0f} mm)",
+            )
+        )
     for k, i in enumerate(candidates):
         pid = model.parcels[i].id
         if not final.seen[k]:
-            reasons.append(Reason(
-                ReasonCode.PARCEL_UNSEEN, pid,
-                f"only {final.expected[k]} usable pixels see its top face",
-            ))
+            reasons.append(
+                Reason(
+                    ReasonCode.PARCEL_UNSEEN,
+                    pid,
+                    f"only {final.expected[k]} usable pixels see its top face",
+                )
+            )
             continue
         if not final.present[k] and final.covered[k] * 2 >= final.expected[k]:
-            reasons.append(Reason(
-                ReasonCode.PARCEL_UNSEEN, pid,
-                f"{final.covered[k]} of {final.expected[k]} pixels see something above its top face",
-            ))
+            reasons.append(
+                Reason(
+                    ReasonCode.PARCEL_UNSEEN,
+                    pid,
+                    f"{final.covered[k]} of {final.expected[k]} pixels see something above "
+                    "its top face",
+                )
+            )
             continue
         if not final.present[k]:
-            reasons.append(Reason(
-                ReasonCode.PARCEL_MISSING, pid,
-                f"{final.support[k]} of {final.expected[k]} expected points support its top face",
-            ))
+            reasons.append(
+                Reason(
+                    ReasonCode.PARCEL_MISSING,
+                    pid,
+                    f"{final.support[k]} of {final.expected[k]} expected points support "
+                    "its top face",
+                )
+            )
             continue
         shift = float(np.hypot(*(centers_f[i] - centers_c[i])))
         turn = float(abs(wrap_half_turn_deg(np.degrees(yaws_f[i] - yaws_c[i]))))
         if shift > limits.max_shift_mm or turn > limits.max_yaw_deg:
-            reasons.append(Reason(
-                ReasonCode.DISPLACEMENT_LIMIT, pid,
-                f"moved {shift:.0f} mm / {turn:.1f}° (limits {limits.max_shift_mm:.0f} mm / "
-                f"{limits.max_yaw_deg:.0f}°)",
-            ))
+            reasons.append(
+                Reason(
+                    ReasonCode.DISPLACEMENT_LIMIT,
+                    pid,
+                    f"moved {shift:.0f} mm / {turn:.1f}° (limits {limits.max_shift_mm:.0f} mm / "
+                    f"{limits.max_yaw_deg:.0f}°)",
+                )
+            )
         dz = float(final.height[k] - geom.tops[i])
         if abs(dz) > limits.height_tolerance_mm:
-            reasons.append(Reason(
-                ReasonCode.HEIGHT_MISMATCH, pid,
-                f"top face at {final.height[k]:.0f} mm, model {geom.tops[i]:.0f} mm "
-                f"(tolerance {limits.height_tolerance_mm:.0f} mm)",
-            ))
+            reasons.append(
+                Reason(
+                    ReasonCode.HEIGHT_MISMATCH,
+                    pid,
+                    f"top face at {final.height[k]:.0f} mm, model {geom.tops[i]:.0f} mm "
+                    f"(tolerance {limits.height_tolerance_mm:.0f} mm)",
+                )
+            )
     return reasons
 
 
@@ -215,19 +268,34 @@ def _parcel_results(
         if i in found:
             k = found[i]
             dyaw = float(wrap_half_turn_deg(np.degrees(yaws_f[i] - yaws_c[i])))
-            out.append(ParcelResult(
-                parcel.id, True, True,
-                float(centers_f[i, 0]), float(centers_f[i, 1]), float(final.height[k]),
-                float(wrap_half_turn_deg(np.degrees(yaws_f[i]))),
-                float(centers_f[i, 0] - centers_c[i, 0]), float(centers_f[i, 1] - centers_c[i, 1]),
-                dyaw, ratio[i],
-            ))
+            out.append(
+                ParcelResult(
+                    parcel.id,
+                    True,
+                    True,
+                    float(centers_f[i, 0]),
+                    float(centers_f[i, 1]),
+                    float(final.height[k]),
+                    float(wrap_half_turn_deg(np.degrees(yaws_f[i]))),
+                    float(centers_f[i, 0] - centers_c[i, 0]),
+                    float(centers_f[i, 1] - centers_c[i, 1]),
+                    dyaw,
+                    ratio[i],
+                )
+            )
         else:
-            out.append(ParcelResult(
-                parcel.id, bool(visible[i]), bool(not visible[i] and kept[i]),
-                float(centers_c[i, 0]), float(centers_c[i, 1]), float(geom.tops[i]),
-                float(wrap_half_turn_deg(np.degrees(yaws_c[i]))), support=ratio.get(i, 0.0),
-            ))
+            out.append(
+                ParcelResult(
+                    parcel.id,
+                    bool(visible[i]),
+                    bool(not visible[i] and kept[i]),
+                    float(centers_c[i, 0]),
+                    float(centers_c[i, 1]),
+                    float(geom.tops[i]),
+                    float(wrap_half_turn_deg(np.degrees(yaws_c[i]))),
+                    support=ratio.get(i, 0.0),
+                )
+            )
     return tuple(out)
 
 
@@ -240,13 +308,22 @@ def _bad_frame(
     clock: _Clock,
 ) -> Detection:
     parcels = tuple(
-        ParcelResult(p.id, bool(geom.visible[i]), False, float(centers[i, 0]),
-                     float(centers[i, 1]), float(geom.tops[i]),
-                     float(wrap_half_turn_deg(np.degrees(yaws[i]))))
+        ParcelResult(
+            p.id,
+            bool(geom.visible[i]),
+            False,
+            float(centers[i, 0]),
+            float(centers[i, 1]),
+            float(geom.tops[i]),
+            float(wrap_half_turn_deg(np.degrees(yaws[i]))),
+        )
         for i, p in enumerate(model.parcels)
     )
     return Detection(
-        model.pallet_id, Verdict.NOK, (Reason(ReasonCode.BAD_FRAME, detail=failure.detail),),
-        parcels, clock.total(), {"frame": failure.stats.to_dict()},
+        model.pallet_id,
+        Verdict.NOK,
+        (Reason(ReasonCode.BAD_FRAME, detail=failure.detail),),
+        parcels,
+        clock.total(),
+        {"frame": failure.stats.to_dict()},
     )
-

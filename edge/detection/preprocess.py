@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -104,7 +105,7 @@ def preprocess(
     valid = np.isfinite(z_img) & (z_img > 0)  # eq. 4: -1 over-, -2 under-exposed, any z <= 0
     n_pixels = rows * cols
     n_valid = int(valid.sum())
-    stats = dict(
+    stats: dict[str, Any] = dict(
         pixels=n_pixels,
         valid=n_valid,
         overexposed=int((frame.z == OVEREXPOSED).sum()),
@@ -118,8 +119,8 @@ def preprocess(
     if n_valid < max(params.min_valid_fraction * n_pixels, 10):
         fail = FrameStats(**stats)
         return PreprocessFailure(
-            f"only {n_valid} of {n_pixels} pixels valid "
-            f"(need {params.min_valid_fraction:.0%})", fail
+            f"only {n_valid} of {n_pixels} pixels valid (need {params.min_valid_fraction:.0%})",
+            fail,
         ), fail
 
     cam_points = frame.points().reshape(-1, 3) * 1000.0  # mm, camera frame
@@ -151,7 +152,8 @@ def preprocess(
         fail = FrameStats(**stats)
         return PreprocessFailure(
             f"floor plane covers only {inliers} of {n_pixels} pixels "
-            f"(need {params.min_floor_fraction:.0%})", fail
+            f"(need {params.min_floor_fraction:.0%})",
+            fail,
         ), fail
 
     rotation, origin = ground_transform(normal, offset)

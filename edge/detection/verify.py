@@ -62,8 +62,9 @@ def height_above_model(
     box_c = np.vstack([centers[idx], pallet_center[None]])
     # Hidden parcels keep the coarse pose and real stacks are not perfectly straight.
     margin = np.where(geom.visible[idx], params.edge_margin_mm, params.hidden_margin_mm)
-    box_h = np.vstack([geom.half[idx] + margin[:, None],
-                       geom.pallet_half[None] + params.deck_margin_mm])
+    box_h = np.vstack(
+        [geom.half[idx] + margin[:, None], geom.pallet_half[None] + params.deck_margin_mm]
+    )
     box_y = np.append(yaws[idx], pallet_yaw)
     z_lo = np.append(geom.bases[idx], 0.0)
     z_hi = np.append(geom.tops[idx], geom.deck_height)

@@ -185,8 +185,15 @@ class PMDModel:
         )
 
 
-IDEAL_PMD = PMDModel(sub=1, noise_mm=0.0, wiggle_mm=(0.0, 0.0), offset_mm=0.0, outlier_rate=0.0,
-                     saturation=np.inf, min_amplitude=0.0)
+IDEAL_PMD = PMDModel(
+    sub=1,
+    noise_mm=0.0,
+    wiggle_mm=(0.0, 0.0),
+    offset_mm=0.0,
+    outlier_rate=0.0,
+    saturation=np.inf,
+    min_amplitude=0.0,
+)
 
 
 @dataclass(frozen=True)
@@ -223,16 +230,24 @@ def trace(scene: Scene, origin: FloatArray, dirs: FloatArray) -> Hits:
 
 def _trace_box(box: Box, origin: FloatArray, dirs: FloatArray, keep) -> None:  # type: ignore[no-untyped-def]
     half = np.array([[box.size[0] / 2, box.size[1] / 2]])
-    t, axis = ray_boxes(origin, dirs, np.array([box.center]), half, np.array([box.yaw]),
-                        np.array([box.base_mm]), np.array([box.base_mm + box.size[2]]))
+    t, axis = ray_boxes(
+        origin,
+        dirs,
+        np.array([box.center]),
+        half,
+        np.array([box.yaw]),
+        np.array([box.base_mm]),
+        np.array([box.base_mm + box.size[2]]),
+    )
     t, axis = t[0], axis[0]
     hit = np.isfinite(t)
     if not hit.any():
         return
     c, s = np.cos(box.yaw), np.sin(box.yaw)
     # Direction in the box frame: its component along the entry face's normal is the cosine.
-    d_local = np.stack([c * dirs[:, 0] + s * dirs[:, 1], -s * dirs[:, 0] + c * dirs[:, 1],
-                        dirs[:, 2]], axis=1)
+    d_local = np.stack(
+        [c * dirs[:, 0] + s * dirs[:, 1], -s * dirs[:, 0] + c * dirs[:, 1], dirs[:, 2]], axis=1
+    )
     cos_inc = np.abs(d_local[np.arange(len(dirs)), axis])
     refl = np.full(len(dirs), box.surface.reflectivity)
     top = hit & (axis == 2) & (dirs[:, 2] < 0)
@@ -241,13 +256,16 @@ def _trace_box(box: Box, origin: FloatArray, dirs: FloatArray, keep) -> None:  #
         rel = p[:, :2] - np.asarray(box.center)
         u, v = c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]
         if box.bulge_mm:
-            bulge = box.bulge_mm * np.clip(1 - (2 * u / box.size[0]) ** 2, 0, 1) * np.clip(
-                1 - (2 * v / box.size[1]) ** 2, 0, 1
+            bulge = (
+                box.bulge_mm
+                * np.clip(1 - (2 * u / box.size[0]) ** 2, 0, 1)
+                * np.clip(1 - (2 * v / box.size[1]) ** 2, 0, 1)
             )
             t = np.where(top, t - bulge / np.abs(dirs[:, 2]), t)
         if box.marks is not None:
-            refl = np.where(top & _marked(box.marks, u, v), _mark_reflectivity(box.marks, u, v),
-                            refl)
+            refl = np.where(
+                top & _marked(box.marks, u, v), _mark_reflectivity(box.marks, u, v), refl
+            )
     keep(t, refl, cos_inc)
 
 
@@ -261,7 +279,9 @@ def _marked(marks: TopMarks, u: FloatArray, v: FloatArray) -> NDArray[np.bool_]:
     return on
 
 
-def _on_label(label: tuple[float, float, float, float], u: FloatArray, v: FloatArray) -> NDArray[np.bool_]:
+def _on_label(
+    label: tuple[float, float, float, float], u: FloatArray, v: FloatArray
+) -> NDArray[np.bool_]:
     lu, lv, lw, lh = label
     return (np.abs(u - lu) <= lw / 2) & (np.abs(v - lv) <= lh / 2)
 
@@ -305,14 +325,14 @@ def render(
     sub_dirs = camera.directions(pmd.sub)  # (rows, cols, S, 3)
     rows, cols, n_sub, _ = sub_dirs.shape
     world_dirs = sub_dirs.reshape(-1, 3) @ pose.rotation.T
-    t = np.empty(len(world_dirs))
-    refl = np.empty(len(world_dirs))
-    cosi = np.empty(len(world_dirs))
+    t_flat = np.empty(len(world_dirs))
+    refl_flat = np.empty(len(world_dirs))
+    cosi_flat = np.empty(len(world_dirs))
     for start in range(0, len(world_dirs), RAY_CHUNK):
         hits = trace(scene, pose.position, world_dirs[start : start + RAY_CHUNK])
         sl = slice(start, start + RAY_CHUNK)
-        t[sl], refl[sl], cosi[sl] = hits.t, hits.reflectivity, hits.cos_incidence
-    t, refl, cosi = (a.reshape(rows, cols, n_sub) for a in (t, refl, cosi))
+        t_flat[sl], refl_flat[sl], cosi_flat[sl] = hits.t, hits.reflectivity, hits.cos_incidence
+    t, refl, cosi = (a.reshape(rows, cols, n_sub) for a in (t_flat, refl_flat, cosi_flat))
     finite = np.isfinite(t)
     r_m = np.where(finite, t, 1e9) / 1000.0
     # White paper (0.8) facing the camera at the reference distance gives amplitude 1.
@@ -336,6 +356,9 @@ def render(
     x = np.where(invalid, 0.0, xyz[..., 0])
     y = np.where(invalid, 0.0, xyz[..., 1])
     return make_frame(
-        x.astype(np.float32), y.astype(np.float32), z.astype(np.float32),
-        (amplitude * 1000.0).astype(np.float32), source="<simulated>",
+        x.astype(np.float32),
+        y.astype(np.float32),
+        z.astype(np.float32),
+        (amplitude * 1000.0).astype(np.float32),
+        source="<simulated>",
     )

@@ -13,7 +13,7 @@ Seeds below 1000 are for tests and tuning; benchmarks use seeds from
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -36,12 +36,26 @@ from edge.sim.render import (
 BENCH_SEED_BASE = 100_000
 
 Scenario = Literal[
-    "clean", "shift", "rotate", "missing", "extra", "foreign_load", "foreign_deck",
-    "missing_layer", "partial",
+    "clean",
+    "shift",
+    "rotate",
+    "missing",
+    "extra",
+    "foreign_load",
+    "foreign_deck",
+    "missing_layer",
+    "partial",
 ]
 SCENARIOS: tuple[str, ...] = (
-    "clean", "shift", "rotate", "missing", "extra", "foreign_load", "foreign_deck",
-    "missing_layer", "partial",
+    "clean",
+    "shift",
+    "rotate",
+    "missing",
+    "extra",
+    "foreign_load",
+    "foreign_deck",
+    "missing_layer",
+    "partial",
 )
 Pattern = Literal["columns", "rows", "brown", "mixed"]
 PATTERNS: tuple[str, ...] = ("columns", "rows", "brown", "mixed")
@@ -119,21 +133,34 @@ class SimulatedScene:
 # --------------------------------------------------------------------------- layers
 
 
-def layer_footprints(pattern: str) -> list[tuple[tuple[float, float], tuple[float, float, float], float]]:
+def layer_footprints(
+    pattern: str,
+) -> list[tuple[tuple[float, float], tuple[float, float, float], float]]:
     """Parcels of one layer in the pallet frame: (centre, size, yaw_deg)."""
     if pattern == "columns":  # 8 white parcels, long side along y, no gaps
-        return [((150.0 + 300 * i, 200.0 + 400 * j), WHITE_SIZE, 90.0)
-                for j in range(2) for i in range(4)]
+        return [
+            ((150.0 + 300 * i, 200.0 + 400 * j), WHITE_SIZE, 90.0)
+            for j in range(2)
+            for i in range(4)
+        ]
     if pattern == "rows":  # 6 white parcels, long side along x, centred in y
-        return [((200.0 + 400 * i, 250.0 + 300 * j), WHITE_SIZE, 0.0)
-                for j in range(2) for i in range(3)]
+        return [
+            ((200.0 + 400 * i, 250.0 + 300 * j), WHITE_SIZE, 0.0)
+            for j in range(2)
+            for i in range(3)
+        ]
     if pattern == "brown":  # 8 brown parcels with 20 mm gaps
-        return [((10 + 140.0 + 300 * i, 10 + 190.0 + 400 * j), BROWN_SIZE, 90.0)
-                for j in range(2) for i in range(4)]
+        return [
+            ((10 + 140.0 + 300 * i, 10 + 190.0 + 400 * j), BROWN_SIZE, 90.0)
+            for j in range(2)
+            for i in range(4)
+        ]
     if pattern == "mixed":  # two 600x400 parcels and four white ones
         big = (600.0, 400.0, 260.0)
         return [((300.0, 200.0), big, 0.0), ((300.0, 600.0), big, 0.0)] + [
-            ((750.0 + 300 * i, 200.0 + 400 * j), WHITE_SIZE, 90.0) for j in range(2) for i in range(2)
+            ((750.0 + 300 * i, 200.0 + 400 * j), WHITE_SIZE, 90.0)
+            for j in range(2)
+            for i in range(2)
         ]
     raise ValueError(f"unknown pattern {pattern!r}; choose from {PATTERNS}")
 
@@ -152,8 +179,15 @@ def nominal_model(spec: SceneSpec, rng: np.random.Generator, pallet_id: str) -> 
             sx, sy, sz = size
             if spec.swap_orientation and rng.random() < 0.5:
                 sx, sy, yaw = sy, sx, yaw - 90.0
-            parcels.append(Parcel(f"L{layer + 1}-{n + 1:02d}", (sx, sy, sz), center,
-                                  float(wrap_half_turn_deg(yaw)), base))
+            parcels.append(
+                Parcel(
+                    f"L{layer + 1}-{n + 1:02d}",
+                    (sx, sy, sz),
+                    center,
+                    float(wrap_half_turn_deg(yaw)),
+                    base,
+                )
+            )
             height = max(height, sz)
         base += height
     return PalletModel(pallet_id, tuple(parcels), PalletSpec())
@@ -205,7 +239,7 @@ def build(spec: SceneSpec, seed: int) -> SimulatedScene:
     ]
     _separate(real, fixed=set())
     target: str | None = None
-    verdict, reasons = "OK", ()
+    verdict, reasons = "OK", cast(tuple[str, ...], ())
     extra: list[Box] = []
     cylinders: list[Cylinder] = []
     top_layer = [r for r in real if r.base == max(q.base for q in real)]
@@ -233,8 +267,15 @@ def build(spec: SceneSpec, seed: int) -> SimulatedScene:
         verdict, reasons = "NOK", ("PARCEL_MISSING",)
     elif spec.scenario == "extra":
         host = top_layer[int(rng.integers(len(top_layer)))]
-        extra.append(Box(tuple(host.center + rng.normal(0, 30, 2)), (380.0, 280.0, 280.0),
-                         host.yaw + rng.uniform(-0.3, 0.3), host.top, BROWN))
+        extra.append(
+            Box(
+                tuple(host.center + rng.normal(0, 30, 2)),
+                (380.0, 280.0, 280.0),
+                host.yaw + rng.uniform(-0.3, 0.3),
+                host.top,
+                BROWN,
+            )
+        )
         verdict, reasons = "NOK", ("UNEXPECTED_OBJECT",)
     elif spec.scenario == "foreign_load":
         host = top_layer[int(rng.integers(len(top_layer)))]
@@ -258,26 +299,36 @@ def build(spec: SceneSpec, seed: int) -> SimulatedScene:
 
     scene_g = Scene(
         boxes=tuple(_pallet_boxes(to_ground, pallet_yaw))
-        + tuple(Box(tuple(r.center), tuple(r.size), r.yaw, r.base, r.surface, r.marks, r.bulge)
-                for r in real)
+        + tuple(
+            Box(tuple(r.center), tuple(r.size), r.yaw, r.base, r.surface, r.marks, r.bulge)
+            for r in real
+        )
         + tuple(extra),
         cylinders=tuple(cylinders),
     )
     frame = render(_to_world(scene_g, pose), spec.camera, pose, spec.pmd, rng)
-    truth_parcels: dict[str, dict[str, Any]] = {
-        p.id: {"present": False} for p in model.parcels
-    }
+    truth_parcels: dict[str, dict[str, Any]] = {p.id: {"present": False} for p in model.parcels}
     for r in real:
         if r.id in truth_parcels:
             truth_parcels[r.id] = {
                 "present": True,
-                "x_mm": float(r.center[0]), "y_mm": float(r.center[1]), "z_mm": float(r.top),
+                "x_mm": float(r.center[0]),
+                "y_mm": float(r.center[1]),
+                "z_mm": float(r.top),
                 "yaw_deg": float(wrap_half_turn_deg(np.degrees(r.yaw))),
             }
     truth = Truth(
-        spec, seed, verdict, reasons, truth_parcels, target,
-        {"x_mm": float(pallet_xy[0]), "y_mm": float(pallet_xy[1]),
-         "yaw_deg": float(np.degrees(pallet_yaw))},
+        spec,
+        seed,
+        verdict,
+        reasons,
+        truth_parcels,
+        target,
+        {
+            "x_mm": float(pallet_xy[0]),
+            "y_mm": float(pallet_xy[1]),
+            "yaw_deg": float(np.degrees(pallet_yaw)),
+        },
     )
     return SimulatedScene(replace(frame, source=f"<sim {spec.scenario} seed {seed}>"), model, truth)
 
@@ -291,12 +342,19 @@ def _camera_pose(spec: SceneSpec, rng: np.random.Generator) -> CameraPose:
     )
 
 
-def _marks(tape: str, size: tuple[float, float, float], rng: np.random.Generator) -> TopMarks | None:
+def _marks(
+    tape: str, size: tuple[float, float, float], rng: np.random.Generator
+) -> TopMarks | None:
     if tape == "none":
         return None
     label = None
     if tape == "heavy" or rng.random() < 0.3:
-        label = (rng.uniform(-0.25, 0.25) * size[0], rng.uniform(-0.25, 0.25) * size[1], 100.0, 70.0)
+        label = (
+            rng.uniform(-0.25, 0.25) * size[0],
+            rng.uniform(-0.25, 0.25) * size[1],
+            100.0,
+            70.0,
+        )
     if tape == "heavy":
         return TopMarks(tape_width_mm=75.0, cross_tape=True, label=label)
     return TopMarks(tape_width_mm=50.0, label=label)
@@ -336,13 +394,22 @@ def _push_clear(moving: _RealParcel, parcels: list[_RealParcel], outward: np.nda
 
     def depth(center: np.ndarray) -> float:
         return max(
-            (float(rect_penetration(center, moving.size[:2], moving.yaw, o.center, o.size[:2],
-                                    o.yaw)) for o in others),
+            (
+                float(
+                    rect_penetration(
+                        center, moving.size[:2], moving.yaw, o.center, o.size[:2], o.yaw
+                    )
+                )
+                for o in others
+            ),
             default=0.0,
         )
 
-    ways = [np.array([np.sign(outward[0]) or 1.0, 0.0]), np.array([0.0, np.sign(outward[1]) or 1.0]),
-            outward / (np.linalg.norm(outward) or 1.0)]
+    ways = [
+        np.array([np.sign(outward[0]) or 1.0, 0.0]),
+        np.array([0.0, np.sign(outward[1]) or 1.0]),
+        outward / (np.linalg.norm(outward) or 1.0),
+    ]
     best: np.ndarray | None = None
     for way in ways:
         center = moving.center.copy()
@@ -352,22 +419,41 @@ def _push_clear(moving: _RealParcel, parcels: list[_RealParcel], outward: np.nda
                 break
             center = center + way * min(d + 0.5, 20.0)
         if depth(center) <= 0.0 and (
-            best is None or np.linalg.norm(center - moving.center) < np.linalg.norm(best - moving.center)
+            best is None
+            or np.linalg.norm(center - moving.center) < np.linalg.norm(best - moving.center)
         ):
             best = center
     if best is not None:
         moving.center = best
 
 
-def _foreign(center: np.ndarray, base: float, rng: np.random.Generator,
-             boxes: list[Box], cylinders: list[Cylinder]) -> None:
+def _foreign(
+    center: np.ndarray,
+    base: float,
+    rng: np.random.Generator,
+    boxes: list[Box],
+    cylinders: list[Cylinder],
+) -> None:
     if rng.random() < 0.5:
-        boxes.append(Box(tuple(center), (rng.uniform(120, 250), rng.uniform(100, 200),
-                                         rng.uniform(100, 250)), rng.uniform(0, np.pi), base,
-                         Surface(rng.uniform(0.2, 0.9))))
+        boxes.append(
+            Box(
+                tuple(center),
+                (rng.uniform(120, 250), rng.uniform(100, 200), rng.uniform(100, 250)),
+                rng.uniform(0, np.pi),
+                base,
+                Surface(rng.uniform(0.2, 0.9)),
+            )
+        )
     else:
-        cylinders.append(Cylinder(tuple(center), rng.uniform(45, 90), rng.uniform(150, 300), base,
-                                  Surface(rng.uniform(0.2, 0.9))))
+        cylinders.append(
+            Cylinder(
+                tuple(center),
+                rng.uniform(45, 90),
+                rng.uniform(150, 300),
+                base,
+                Surface(rng.uniform(0.2, 0.9)),
+            )
+        )
 
 
 def _separate(parcels: list[_RealParcel], fixed: set[str], rounds: int = 200) -> None:
@@ -379,11 +465,12 @@ def _separate(parcels: list[_RealParcel], fixed: set[str], rounds: int = 200) ->
     for _ in range(rounds):
         moved = False
         for i, a in enumerate(parcels):
-            for b in parcels[i + 1:]:
+            for b in parcels[i + 1 :]:
                 if abs(a.base - b.base) > 1.0:
                     continue
-                depth = float(rect_penetration(a.center, a.size[:2], a.yaw, b.center, b.size[:2],
-                                               b.yaw))
+                depth = float(
+                    rect_penetration(a.center, a.size[:2], a.yaw, b.center, b.size[:2], b.yaw)
+                )
                 if depth <= 0.0:
                     continue
                 away = b.center - a.center

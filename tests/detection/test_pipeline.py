@@ -25,8 +25,13 @@ def errors(s: SimulatedScene, result, ids=None):  # type: ignore[no-untyped-def]
     for p in result.parcels:
         t = s.truth.parcels[p.id]
         if p.visible and p.present and t["present"] and (ids is None or p.id in ids):
-            out.append((np.hypot(p.x_mm - t["x_mm"], p.y_mm - t["y_mm"]),
-                        yaw_err(p.yaw_deg, t["yaw_deg"]), p.z_mm - t["z_mm"]))
+            out.append(
+                (
+                    np.hypot(p.x_mm - t["x_mm"], p.y_mm - t["y_mm"]),
+                    yaw_err(p.yaw_deg, t["yaw_deg"]),
+                    p.z_mm - t["z_mm"],
+                )
+            )
     return np.array(out)
 
 
@@ -48,13 +53,17 @@ def test_clean_load_is_ok_and_every_visible_parcel_is_found(scene, seed: int) ->
     hidden = [p for p in result.parcels if not p.visible]
     assert len(hidden) == 16 and all(p.z_mm in (404.0, 664.0) for p in hidden)
     pallet = result.diagnostics["pallet"]
-    assert np.hypot(pallet["x_mm"] - s.truth.pallet["x_mm"], pallet["y_mm"] - s.truth.pallet["y_mm"]) < 25
+    assert (
+        np.hypot(pallet["x_mm"] - s.truth.pallet["x_mm"], pallet["y_mm"] - s.truth.pallet["y_mm"])
+        < 25
+    )
 
 
 @pytest.mark.parametrize(("axis", "shift"), [("x", 150.0), ("y", 100.0)])
 def test_shifted_parcel_is_found_where_it_is(scene, axis: str, shift: float) -> None:  # type: ignore[no-untyped-def]
-    s = scene(seed=21, scenario="shift", shift_axis=axis, shift_mm=shift, pattern="rows",
-              interlocked=True)
+    s = scene(
+        seed=21, scenario="shift", shift_axis=axis, shift_mm=shift, pattern="rows", interlocked=True
+    )
     result = detect(s.frame, s.model)
     target = result.parcel(s.truth.target)
     assert result.ok and target.present
@@ -69,8 +78,14 @@ def test_rotated_parcels_are_found(scene, angle: float) -> None:  # type: ignore
     """The paper finds 15° and 30° turns; its search can still stall on one now and then."""
     within, measured = 0, []
     for seed in (31, 32, 33, 34):
-        s = scene(seed=seed, scenario="rotate", rotate_deg=angle, pattern="rows", interlocked=True,
-                  layers=2)
+        s = scene(
+            seed=seed,
+            scenario="rotate",
+            rotate_deg=angle,
+            pattern="rows",
+            interlocked=True,
+            layers=2,
+        )
         result = detect(s.frame, s.model)
         e = errors(s, result, {s.truth.target})
         within += int(e[0, 1] < 5.0)
@@ -149,9 +164,20 @@ def test_heavy_tape_holes_do_not_make_parcels_missing(scene) -> None:  # type: i
 
 def test_either_parcel_orientation_gives_the_same_poses(scene) -> None:  # type: ignore[no-untyped-def]
     s = scene(seed=49, swap_orientation=False)
-    swapped = PalletModel(s.model.pallet_id, tuple(
-        Parcel(p.id, (p.size_mm[1], p.size_mm[0], p.size_mm[2]), p.center_mm, p.yaw_deg + 90.0,
-               p.base_mm) for p in s.model.parcels), s.model.pallet)
+    swapped = PalletModel(
+        s.model.pallet_id,
+        tuple(
+            Parcel(
+                p.id,
+                (p.size_mm[1], p.size_mm[0], p.size_mm[2]),
+                p.center_mm,
+                p.yaw_deg + 90.0,
+                p.base_mm,
+            )
+            for p in s.model.parcels
+        ),
+        s.model.pallet,
+    )
     a, b = detect(s.frame, s.model), detect(s.frame, swapped)
     assert a.ok and b.ok
     for pa, pb in zip(a.parcels, b.parcels, strict=True):
@@ -160,8 +186,9 @@ def test_either_parcel_orientation_gives_the_same_poses(scene) -> None:  # type:
 
 
 def test_displacement_beyond_the_limit_is_nok(scene) -> None:  # type: ignore[no-untyped-def]
-    s = scene(seed=21, scenario="shift", shift_axis="x", shift_mm=150.0, pattern="rows",
-              interlocked=True)
+    s = scene(
+        seed=21, scenario="shift", shift_axis="x", shift_mm=150.0, pattern="rows", interlocked=True
+    )
     strict = replace(DetectionParams(), limits=replace(DetectionParams().limits, max_shift_mm=80.0))
     result = detect(s.frame, s.model, strict)
     assert [(r.code.value, r.parcel) for r in result.reasons] == [
@@ -172,9 +199,14 @@ def test_displacement_beyond_the_limit_is_nok(scene) -> None:  # type: ignore[no
 def test_height_mismatch_is_reported(scene) -> None:  # type: ignore[no-untyped-def]
     """A model that says the parcels are 40 mm shorter than they are."""
     s = scene(seed=50, layers=1)
-    low = PalletModel(s.model.pallet_id, tuple(
-        replace(p, size_mm=(p.size_mm[0], p.size_mm[1], p.size_mm[2] - 40.0)) for p in s.model.parcels
-    ), s.model.pallet)
+    low = PalletModel(
+        s.model.pallet_id,
+        tuple(
+            replace(p, size_mm=(p.size_mm[0], p.size_mm[1], p.size_mm[2] - 40.0))
+            for p in s.model.parcels
+        ),
+        s.model.pallet,
+    )
     result = detect(s.frame, low)
     assert result.verdict is Verdict.NOK
     assert {r.code for r in result.reasons} == {ReasonCode.HEIGHT_MISMATCH}

@@ -75,7 +75,9 @@ def test_spikes_are_outliers_but_corners_are_not() -> None:
     z_spiky = z.copy()
     z_spiky[15, 15] = 2600.0  # in front of the floor (shadowing artefact)
     z_spiky[2, 17] = 3400.0  # behind the floor (reflection artefact)
-    out = significance_outliers(z_spiky + np.random.default_rng(1).normal(0, 3, z.shape), valid, PARAMS)
+    out = significance_outliers(
+        z_spiky + np.random.default_rng(1).normal(0, 3, z.shape), valid, PARAMS
+    )
     assert out[15, 15] and out[2, 17]
     assert out.sum() == 2  # the box, its corners and edges stay
 
@@ -93,8 +95,9 @@ def test_floor_is_found_when_the_load_top_has_more_pixels(scene) -> None:  # typ
 
 def test_bad_frames_are_failures_not_crashes() -> None:
     shape = (50, 64)
-    dark = make_frame(np.zeros(shape, np.float32), np.zeros(shape, np.float32),
-                      np.full(shape, -2.0, np.float32))
+    dark = make_frame(
+        np.zeros(shape, np.float32), np.zeros(shape, np.float32), np.full(shape, -2.0, np.float32)
+    )
     result, stats = preprocess(dark, PARAMS)
     assert isinstance(result, PreprocessFailure) and "valid" in result.detail
     assert stats.underexposed == 64 * 50
