@@ -212,6 +212,7 @@ def fine_fit(
             px, py, perr, mask = _gather(
                 pts, bands, centers[idx], yaws[idx], half, bound, geom.tops[idx]
             )
+        # Candidates: stay, x ± tau, y ± tau (ground axes), yaw ± rho about the own centre.
         steps = np.array(
             [
                 [0, 0, 0],
@@ -225,16 +226,17 @@ def fine_fit(
         )
         cc = centers[idx][:, None, :] + steps[None, :, :2]  # (R, 7, 2)
         cy = yaws[idx][:, None] + steps[None, :, 2]  # (R, 7)
-        cos, sin = np.cos(cy)[..., None], np.sin(cy)[..., None]
-        dx = px[:, None, :] - cc[..., 0:1]
-        dy = py[:, None, :] - cc[..., 1:2]
-        inside = (
-            (np.abs(cos * dx + sin * dy) <= half[:, None, 0:1])
-            & (np.abs(-sin * dx + cos * dy) <= half[:, None, 1:2])
-            & mask[:, None, :]
+        count, cost = _candidate_support(
+            px - centers[idx][:, 0:1],
+            py - centers[idx][:, 1:2],
+            perr,
+            mask,
+            yaws[idx],
+            half,
+            tau,
+            rho,
         )
-        count = inside.sum(axis=2)
-        cost = np.einsum("rcm,rm->rc", inside, perr)
+        cos, sin = np.cos(cy)[..., None], np.sin(cy)[..., None]
 
         # inrange: the face's bounding box stays within the cloud's.
         ac, as_ = np.abs(cos[..., 0]), np.abs(sin[..., 0])
@@ -275,6 +277,48 @@ def fine_fit(
         tau *= params.tau_factor
         rho *= params.rho_factor
     return centers, yaws, iterations
+
+
+def _candidate_support(
+    dx: FloatArray,
+    dy: FloatArray,
+    err: FloatArray,
+    mask: NDArray[np.bool_],
+    yaw: FloatArray,
+    half: FloatArray,
+    tau: float,
+    rho: float,
+) -> tuple[NDArray[np.int_], FloatArray]:
+    """Eqs. 11 and 14 for one parcel's seven candidate moves, all parcels at once.
+
+    The points are expressed once in each face's own frame; a translation of
+    the face shifts those coordinates and a turn rotates them, so every
+    candidate costs a few additions instead of a new transformation.
+
+    Parameters
+    ----------
+    dx, dy : (R, M) points relative to each face's centre (ground axes); err : (R, M)
+        height errors; mask : (R, M) which entries are points; yaw : (R,); half : (R, 2)
+
+    Returns
+    -------
+    count, cost : (R, 7) for [stay, +x, -x, +y, -y, +yaw, -yaw]
+    """
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    u, v = c * dx + s * dy, -s * dx + c * dy
+    cr, sr = np.cos(rho), np.sin(rho)
+    us = np.stack(
+        [u, u - c * tau, u + c * tau, u - s * tau, u + s * tau, cr * u + sr * v, cr * u - sr * v],
+        axis=1,
+    )
+    vs = np.stack(
+        [v, v + s * tau, v - s * tau, v - c * tau, v + c * tau, -sr * u + cr * v, sr * u + cr * v],
+        axis=1,
+    )
+    inside = (
+        (np.abs(us) <= half[:, None, 0:1]) & (np.abs(vs) <= half[:, None, 1:2]) & mask[:, None, :]
+    )
+    return inside.sum(axis=2), np.einsum("rcm,rm->rc", inside, err)
 
 
 def _gather(
