@@ -89,3 +89,57 @@ class ModelNotFoundError(StoreError):
     """No model is stored for a pallet id."""
 
     fault = FaultCode.MODEL_NOT_FOUND
+
+
+class StoreConflictError(StoreError):
+    """Another writer changed the pallet since it was read: re-read, then retry."""
+
+    fault = FaultCode.STORE_CONFLICT
+
+
+class StoredModelCorruptError(StoreError):
+    """A model in the store no longer validates (names the store, pallet and field)."""
+
+    fault = FaultCode.MODEL_CORRUPT
+
+
+class StoreReadOnlyError(StoreError):
+    """A write was asked of a read-only store (the folder-of-YAML store)."""
+
+
+class BadPickError(EdgeError):
+    """A pick names a parcel the pallet does not have, or one already picked."""
+
+    fault = FaultCode.PLC_BAD_REQUEST
+
+
+class RfidError(DeviceError):
+    """The RFID reader failed: port lost, protocol error, an error status."""
+
+    fault = FaultCode.RFID_FAULT
+
+
+class RfidInitError(RfidError, DeviceInitError):
+    """The RFID reader's port could not be opened, or the reader is not the expected one."""
+
+
+class RfidTimeoutError(RfidError, DeviceTimeoutError):
+    """The RFID reader did not answer (completely) within the timeout."""
+
+
+class NoTagError(RfidError):
+    """No tag was in the field where one was required."""
+
+    fault = FaultCode.RFID_NO_TAG
+
+
+class MultipleTagsError(RfidError):
+    """Several tags were in the field at once: the reader never guesses which one is meant."""
+
+    fault = FaultCode.RFID_MULTIPLE_TAGS
+
+
+class BadTagIdError(RfidError):
+    """A tag was read whose ID does not look like a pallet tag (the ID pattern)."""
+
+    fault = FaultCode.RFID_BAD_ID
