@@ -9,6 +9,7 @@ and ``loop://``. pyserial's exceptions stop here: they become
 from __future__ import annotations
 
 import logging
+import os
 import time
 from types import TracebackType
 from typing import Literal
@@ -35,6 +36,13 @@ POLL_S = 0.02
 WRITE_TIMEOUT_S = 1.0
 
 
+def is_pty(url: str) -> bool:
+    """True when ``url`` names a pseudo-terminal's slave device (``/dev/pts/N``)."""
+    if "://" in url:
+        return False
+    return os.path.realpath(url).startswith("/dev/pts/")
+
+
 class SerialLink:
     """A serial port with deadline-bounded reads; ``close()`` is idempotent.
 
@@ -55,7 +63,15 @@ class SerialLink:
         bytesize: int = 8,
         stopbits: int = 1,
     ) -> SerialLink:
-        """Open ``url``; :class:`~edge.errors.RfidInitError` names it when that fails."""
+        """Open ``url``; :class:`~edge.errors.RfidInitError` names it when that fails.
+
+        A pseudo-terminal (an emulator's pty) carries no parity: Linux refuses
+        to set it on a pty that was already configured, so parity is dropped
+        there. Real serial ports get exactly what is asked.
+        """
+        if parity != "N" and is_pty(url):
+            logger.debug("%s is a pty: parity %s not applied", url, parity)
+            parity = "N"
         try:
             port = serial.serial_for_url(
                 url,
