@@ -21,6 +21,7 @@ from edge.errors import EdgeError
 COMMAND_MODULES = (
     "edge.cli.detection",
     "edge.cli.rfid",
+    "edge.cli.models",
 )
 
 EXIT_ERROR = 2

@@ -1,4 +1,4 @@
-"""Reader emulators for tests and test rigs: a sans-I/O device per protocol, served on a pty or socket.
+"""Reader emulators for tests and rigs: a sans-I/O device per protocol, served on a pty or socket.
 
 A device answers what the host sends (``receive``) and, for scan-mode line
 readers, talks on its own (``tick``). It takes its tags from whoever starts it
@@ -206,12 +206,9 @@ class ChafonDevice(_Device):
             return [self._response(cmd.command, chafon.STATUS_NO_TAG)]
         n = self.tags_per_frame
         chunks = [epcs[i:i + n] for i in range(0, len(epcs), n)]
-        return [
-            self._response(cmd.command,
-                           chafon.STATUS_DONE if k == len(chunks) - 1 else chafon.STATUS_MORE_FRAMES,
-                           chafon.encode_inventory(chunk))
-            for k, chunk in enumerate(chunks)
-        ]
+        statuses = [chafon.STATUS_MORE_FRAMES] * (len(chunks) - 1) + [chafon.STATUS_DONE]
+        return [self._response(cmd.command, status, chafon.encode_inventory(chunk))
+                for status, chunk in zip(statuses, chunks, strict=True)]
 
 
 class FeigDevice(_Device):
@@ -318,7 +315,8 @@ class LineDevice(_Device):
         return self._lines([tags[self._turn]])
 
     def garbage(self, rng: random.Random) -> bytes:
-        return bytes(rng.randrange(0x80, 0x100) for _ in range(rng.randint(3, 12))) + self.terminator
+        noise = bytes(rng.randrange(0x80, 0x100) for _ in range(rng.randint(3, 12)))
+        return noise + self.terminator
 
 
 class EmulatorServer:
@@ -427,8 +425,8 @@ class EmulatorServer:
             except (BlockingIOError, OSError):
                 return b""
         assert self._listener is not None
-        watched = [self._client or self._listener]
-        readable, _, _ = select.select(watched, [], [], TICK_S)
+        watched = (self._client or self._listener).fileno()
+        readable, _, _ = select.select([watched], [], [], TICK_S)
         if not readable:
             return b""
         if self._client is None:

@@ -327,13 +327,14 @@ class LineReader(_Closing):
                 kind, text = self.line_format.classify(line)
                 if kind is LineKind.ERROR:
                     raise RfidError(f"line reader at {self._link.url} reports {text!r}")
+                tag = self.policy.from_text(text) if kind is LineKind.TAG else ""
                 if kind is LineKind.NO_TAG:
                     no_tag = True
-                elif kind is LineKind.TAG and self.policy.accepts(tag := self.policy.from_text(text)):
+                elif tag and self.policy.accepts(tag):
                     counts[tag] = counts.get(tag, 0) + 1
                     first_at = now if first_at is None else first_at
                 else:
-                    noise.append(text)
+                    noise.append(tag or text)
         return self._decide(counts, noise, no_tag, triggered, t)
 
     def _decide(self, counts: dict[str, int], noise: list[str], no_tag: bool,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -158,10 +160,8 @@ def test_garbage_yields_only_crc_valid_frames_and_clean_errors(noise: bytes) -> 
             except RfidError:
                 continue
             for parse in (chafon.parse_inventory, feig.parse_inventory):
-                try:
+                with contextlib.suppress(RfidError):
                     parse(response.data)
-                except RfidError:
-                    pass
 
 
 @given(st.binary(max_size=64))

@@ -1,0 +1,192 @@
+"""``edge models import|list|show|export|delete``: the model store for people."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from edge.config import build, read_yaml
+from edge.errors import ConfigError
+from edge.model import PalletModel, model_to_dict, save_model
+from edge.store import ModelStore, PalletRecord, StoreConfig, load_models, open_store
+from edge.store.config import StoreKind
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    common = argparse.ArgumentParser(add_help=False)
+    where = common.add_argument_group("store")
+    where.add_argument("--store", metavar="PATH",
+                       help="SQLite file, or a folder of model files (read-only)")
+    where.add_argument("--kind", choices=["sqlite", "yaml"],
+                       help="store kind (default: yaml for an existing folder, else sqlite)")
+    where.add_argument("--config", type=Path, help="configuration file (its 'store' section)")
+
+    p = sub.add_parser("models", help="the pallet model store: import, list, show, export, delete")
+    msub = p.add_subparsers(dest="models_command", metavar="ACTION", required=True)
+
+    i = msub.add_parser("import", parents=[common], help="import model files (all or none)")
+    i.add_argument("paths", nargs="+", metavar="PATH", help="model files or folders of them")
+    i.add_argument("--replace", action="store_true",
+                   help="replace stored models that differ (clears their picks and detections)")
+    i.set_defaults(func=cmd_import)
+
+    ls = msub.add_parser("list", parents=[common], help="list the stored pallets")
+    ls.add_argument("--json", action="store_true", help="one JSON object per line")
+    ls.set_defaults(func=cmd_list)
+
+    s = msub.add_parser("show", parents=[common], help="one pallet: state, parcels, poses")
+    s.add_argument("pallet_id", metavar="ID")
+    s.add_argument("--json", action="store_true", help="the whole record as JSON")
+    s.set_defaults(func=cmd_show)
+
+    e = msub.add_parser("export", parents=[common], help="write a pallet's model file")
+    e.add_argument("pallet_id", metavar="ID")
+    e.add_argument("--current", action="store_true",
+                   help="the model as the pallet stands now (picked parcels removed)")
+    e.add_argument("--json", action="store_true", help="JSON instead of YAML on stdout")
+    e.add_argument("--out", type=Path, help="write to this file (.yaml or .json) instead")
+    e.set_defaults(func=cmd_export)
+
+    d = msub.add_parser("delete", parents=[common], help="forget a pallet")
+    d.add_argument("pallet_id", metavar="ID")
+    d.add_argument("--version", type=int, help="only if the pallet is still at this version")
+    d.set_defaults(func=cmd_delete)
+
+
+def store_config(args: argparse.Namespace) -> StoreConfig:
+    """``--store``/``--kind``, else the ``store:`` section of ``--config``, else the default."""
+    if args.store is not None:
+        kind: StoreKind = args.kind or ("yaml" if Path(args.store).is_dir() else "sqlite")
+        return StoreConfig(kind=kind, path=args.store)
+    if args.config is not None:
+        data = read_yaml(args.config)
+        if not isinstance(data, dict):
+            raise ConfigError(f"{args.config}: must be a mapping of sections")
+        config = build(StoreConfig, data.get("store", {}), str(args.config), "store")
+    else:
+        config = StoreConfig()
+    if args.kind is not None and args.kind != config.kind:
+        config = StoreConfig(kind=args.kind, path=config.path,
+                             busy_timeout_s=config.busy_timeout_s)
+    return config
+
+
+def _open(args: argparse.Namespace) -> ModelStore:
+    return open_store(store_config(args))
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    models = load_models(args.paths)  # every file validated before anything is stored
+    store = _open(args)
+    try:
+        results = store.import_models(models, replace=args.replace)
+    finally:
+        store.close()
+    for r in results:
+        print(f"{r.record.pallet_id}: {r.action} (version {r.record.version}, "
+              f"{len(r.record.nominal)} parcels)")
+    return 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    store = _open(args)
+    try:
+        entries = store.entries()
+    finally:
+        store.close()
+    if args.json:
+        for e in entries:
+            print(json.dumps({"pallet_id": e.pallet_id, "version": e.version,
+                              "parcels": e.parcels, "picked": e.picked,
+                              "updated_at": e.updated_at.isoformat(), "problem": e.problem}))
+        return 0
+    if not entries:
+        print(f"{store.location}: no models stored", file=sys.stderr)
+        return 0
+    width = max(10, *(len(e.pallet_id) for e in entries))
+    print(f"{'pallet':<{width}}  version  parcels  picked  updated")
+    for e in entries:
+        if e.problem:
+            print(f"{e.pallet_id:<{width}}  UNREADABLE: {e.problem}")
+            continue
+        print(f"{e.pallet_id:<{width}}  {e.version:7d}  {e.parcels:7d}  {e.picked:6d}  "
+              f"{e.updated_at:%Y-%m-%d %H:%M:%S}Z")
+    return 0
+
+
+def _get(args: argparse.Namespace) -> PalletRecord:
+    store = _open(args)
+    try:
+        return store.get(args.pallet_id)
+    finally:
+        store.close()
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    record = _get(args)
+    if args.json:
+        print(json.dumps(record.to_dict(), indent=1))
+        return 0
+    print("\n".join(describe(record)))
+    return 0
+
+
+def describe(record: PalletRecord) -> list[str]:
+    """A few lines for a technician: state, then one line per parcel."""
+    picked_at = {p.parcel_id: p.at for p in record.picks}
+    corrected = record.corrected
+    state = "EMPTY (every parcel picked)" if record.empty else (
+        f"{len(record.remaining)} of {len(record.nominal)} parcels on the pallet")
+    lines = [
+        f"pallet {record.pallet_id}  version {record.version}",
+        f"  imported {record.created_at:%Y-%m-%d %H:%M:%S}Z, "
+        f"updated {record.updated_at:%Y-%m-%d %H:%M:%S}Z",
+        f"  {state}",
+    ]
+    if record.detection is not None and record.detected_at is not None:
+        lines.append(f"  latest detection {record.detected_at:%Y-%m-%d %H:%M:%S}Z: "
+                     f"{record.detection.verdict.value}")
+    lines.append("  parcel    state        size_mm             center_mm        "
+                 "detected x/y/z_mm, yaw_deg")
+    for p in record.nominal.parcels:
+        size = "x".join(f"{v:g}" for v in p.size_mm)
+        center = ", ".join(f"{v:g}" for v in p.center_mm)
+        if p.id in picked_at:
+            status, seen = f"picked {picked_at[p.id]:%H:%M:%S}", ""
+        else:
+            status = "on pallet"
+            d = corrected.get(p.id)
+            seen = (f"{d.x_mm:.1f} {d.y_mm:.1f} {d.z_mm:.1f}, {d.yaw_deg:.2f}"
+                    if d is not None and d.present else "")
+        lines.append(f"  {p.id:<8}  {status:<11}  {size:<18}  {center:<15}  {seen}")
+    return lines
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    record = _get(args)
+    model: PalletModel = record.current if args.current else record.nominal
+    if args.out is not None:
+        save_model(model, args.out)
+        print(f"{args.out}: pallet {model.pallet_id}, {len(model)} parcels", file=sys.stderr)
+        return 0
+    data: dict[str, Any] = model_to_dict(model)
+    if args.json:
+        print(json.dumps(data, indent=2))
+    else:
+        sys.stdout.write(yaml.safe_dump(data, sort_keys=False))
+    return 0
+
+
+def cmd_delete(args: argparse.Namespace) -> int:
+    store = _open(args)
+    try:
+        store.delete(args.pallet_id, expected_version=args.version)
+    finally:
+        store.close()
+    print(f"{args.pallet_id}: deleted")
+    return 0

@@ -1,0 +1,48 @@
+"""The model store: each pallet's nominal model, picks and latest detected poses.
+
+The cell uses :func:`open_store` and the :class:`ModelStore` interface only::
+
+    store = open_store(config)                  # StoreConfig, the ``store:`` section
+    record = store.get(pallet_id)               # ModelNotFoundError, StoredModelCorruptError
+    model = record.current                      # nominal minus picked parcels
+    record = store.record_detection(pallet_id, detection, expected_version=record.version)
+    record = store.mark_picked(pallet_id, "C4", expected_version=record.version)
+
+Backends: ``sqlite`` (embedded default) and ``yaml`` (a read-only folder).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from edge.errors import ConfigError
+from edge.store.base import (
+    ImportResult,
+    ModelStore,
+    PalletRecord,
+    Pick,
+    StoreEntry,
+    load_models,
+)
+from edge.store.config import StoreConfig
+from edge.store.folder import YamlFolderStore
+from edge.store.sqlite import SqliteStore
+
+__all__ = [
+    "BACKENDS", "ImportResult", "ModelStore", "PalletRecord", "Pick", "SqliteStore",
+    "StoreConfig", "StoreEntry", "YamlFolderStore", "load_models", "open_store",
+]
+
+# kind in the configuration → store factory
+BACKENDS: dict[str, Callable[[StoreConfig], ModelStore]] = {
+    "sqlite": lambda c: SqliteStore(c.path, busy_timeout_s=c.busy_timeout_s),
+    "yaml": lambda c: YamlFolderStore(c.path),
+}
+
+
+def open_store(config: StoreConfig) -> ModelStore:
+    """The store the configuration names; :class:`~edge.errors.StoreError` when unreachable."""
+    factory = BACKENDS.get(config.kind)
+    if factory is None:
+        raise ConfigError(f"store.kind: must be one of {sorted(BACKENDS)}, got {config.kind!r}")
+    return factory(config)

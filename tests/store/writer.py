@@ -1,0 +1,74 @@
+"""A second process that writes to a store, for the concurrency and crash tests.
+
+    python writer.py picker DB PALLET PARCEL...   pick each parcel, retrying on conflicts;
+                                                   prints "conflicts N" at the end
+    python writer.py churn DB PALLET              record detections forever, printing each
+                                                   committed version (until killed)
+    python writer.py bulk DB PREFIX COUNT         import COUNT models in one transaction,
+                                                   printing "ready" just before it starts
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # for tests.store.common
+
+from edge.errors import StoreConflictError
+from edge.result import Detection, ParcelResult, Verdict
+from edge.store import SqliteStore
+
+
+def picker(db: str, pallet_id: str, parcels: list[str]) -> None:
+    conflicts = 0
+    with SqliteStore(db, busy_timeout_s=30.0) as store:
+        for parcel_id in parcels:
+            for _ in range(10_000):
+                record = store.get(pallet_id)
+                try:
+                    store.mark_picked(pallet_id, parcel_id, expected_version=record.version)
+                    break
+                except StoreConflictError:
+                    conflicts += 1
+            else:
+                raise SystemExit(f"could not pick {parcel_id}")
+    print(f"conflicts {conflicts}", flush=True)
+
+
+def churn(db: str, pallet_id: str) -> None:
+    with SqliteStore(db, busy_timeout_s=30.0) as store:
+        step = 0
+        while True:  # ends by SIGKILL; the parent bounds the time
+            step += 1
+            record = store.get(pallet_id)
+            detection = Detection(
+                pallet_id, Verdict.OK, (),
+                tuple(ParcelResult(p.id, True, True, step % 1000, -step % 1000, 900.0,
+                                   0.1, 0.0, 0.0, 0.0, 1.0) for p in record.current.parcels),
+                {"total": float(step)})
+            written = store.record_detection(pallet_id, detection,
+                                             expected_version=record.version)
+            print(written.version, flush=True)
+
+
+def bulk(db: str, prefix: str, count: int) -> None:
+    from tests.store.common import make_model
+
+    template = make_model(prefix, layers=4)
+    models = [dataclasses.replace(template, pallet_id=f"{prefix}-{k:05d}") for k in range(count)]
+    with SqliteStore(db, busy_timeout_s=30.0) as store:
+        print("ready", flush=True)
+        store.import_models(models)
+    print("done", flush=True)
+
+
+if __name__ == "__main__":
+    mode, db, pallet = sys.argv[1:4]
+    if mode == "picker":
+        picker(db, pallet, sys.argv[4:])
+    elif mode == "bulk":
+        bulk(db, pallet, int(sys.argv[4]))
+    else:
+        churn(db, pallet)
