@@ -85,6 +85,15 @@ def test_reader_that_stops_answering_times_out(rig, protocol: str) -> None:
     assert reader.read().tag_id == TAG
 
 
+@pytest.mark.parametrize("protocol", ["chafon", "feig"])
+def test_reader_that_stops_mid_frame_times_out_with_the_partial_frame(rig,
+                                                                     protocol: str) -> None:
+    server, reader = rig(protocol)
+    server.faults = Faults(split_gap_s=0.25)  # a few bytes, then too long a pause
+    with pytest.raises(RfidTimeoutError, match="incomplete frame"):
+        reader.read(timeout=0.4)
+
+
 def test_silent_scan_mode_line_reader_means_no_tag(rig) -> None:
     server, reader = rig("line")
     server.faults = Faults(silent=True)
