@@ -145,6 +145,10 @@ class ChafonReader(_FrameReader):
             logger.warning("%s: reader type %s, not UHFReader18; trying anyway",
                            self._link.url, info.type_name)
         logger.info("%s: %s firmware %d.%d", self._link.url, info.type_name, *info.version)
+        if info.scan_time * 0.1 >= self.timeout_s:
+            logger.warning("%s: the reader's scan time (%.1f s) is not shorter than the read "
+                           "timeout (%.1f s): inventories will time out", self._link.url,
+                           info.scan_time * 0.1, self.timeout_s)
         return info
 
     def _response(self, command: int, deadline: float, timeout: float) -> chafon.Response:

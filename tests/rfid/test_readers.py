@@ -54,7 +54,8 @@ def test_tolerated_faults_still_give_the_right_tag(rig, protocol: str, fault: st
 
 @pytest.mark.parametrize("protocol", PROTOCOLS)
 def test_two_tags_at_once_is_a_fault(rig, protocol: str) -> None:
-    server, reader = rig(protocol)
+    # line mode sees the second tag only within collect_s: give a busy machine room
+    server, reader = rig(protocol, **({"line": {"collect_s": 1.0}} if protocol == "line" else {}))
     server.faults = Faults(two_tags=True)
     with pytest.raises(MultipleTagsError, match=SECOND_TAG):
         reader.read()
