@@ -18,7 +18,11 @@ from edge import __version__
 from edge.errors import EdgeError
 
 # Sub-command modules, in the order ``edge --help`` lists them.
-COMMAND_MODULES = ("edge.cli.detection",)
+COMMAND_MODULES = (
+    "edge.cli.detection",
+    "edge.cli.rfid",
+    "edge.cli.models",
+)
 
 EXIT_ERROR = 2
 
