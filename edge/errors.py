@@ -79,6 +79,40 @@ class DeviceTimeoutError(DeviceOperationError):
     """A device did not answer within its timeout."""
 
 
+class CameraError(DeviceOperationError):
+    """The camera stopped answering, dropped a connection or answered wrongly."""
+
+    fault = FaultCode.CAMERA_LOST
+
+
+class CameraTimeoutError(CameraError, DeviceTimeoutError):
+    """The camera did not answer a call or did not deliver a frame within its timeout."""
+
+
+class CameraReplyError(CameraError):
+    """The camera answered an XML-RPC call with a fault or a non-zero return code.
+
+    ``method`` is the XML-RPC method, ``code`` the return code (or fault code).
+    """
+
+    def __init__(self, message: str, *, method: str, code: int) -> None:
+        super().__init__(message)
+        self.method = method
+        self.code = code
+
+
+class CameraFrameError(CameraError, FrameError):
+    """The camera sent an image block or frame that cannot be decoded or is marked invalid."""
+
+    fault = FaultCode.CAMERA_BAD_FRAME
+
+
+class CameraInitError(DeviceInitError):
+    """The camera could not be connected or configured (refused session, rejected setting)."""
+
+    fault = FaultCode.CAMERA_INIT
+
+
 class StoreError(EdgeError):
     """The model store is unavailable or inconsistent."""
 
