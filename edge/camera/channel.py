@@ -44,7 +44,9 @@ class ImageChannel:
     def is_open(self) -> bool:
         return self._sock is not None
 
-    def fetch(self, letters: str, fresh: bool, timeout_s: float) -> dict[codec.ImageType, codec.Block]:
+    def fetch(
+        self, letters: str, fresh: bool, timeout_s: float
+    ) -> dict[codec.ImageType, codec.Block]:
         """Ask for one block per letter and read them all within ``timeout_s``.
 
         Each block is checked for its framing (DataSize, HeaderSize), its

@@ -25,17 +25,18 @@ class FrontendSettings:
     50 to 5000 are used; most likely microseconds).
     """
 
-    modulation: int = setting(1, lo=0, hi=3, doc="modulation channel: 0 = 23 MHz, 1 = 20.4 MHz, "
-                                                 "2 = 20.6 MHz, 3 = double; one per camera in a cell")
+    modulation: int = setting(1, lo=0, hi=3, doc="modulation channel: 0 = 23 MHz, 1 = 20.4 "
+                              "MHz, 2 = 20.6 MHz, 3 = double; one channel per camera in a cell")
     sampling_mode: int = setting(0, lo=0, hi=1, doc="0 = single, 1 = double (high dynamic range)")
     integration_time_1: int = setting(500, lo=1, hi=10000, doc="first integration time")
     integration_time_2: int = setting(1500, lo=1, hi=10000,
                                       doc="second integration time (double sampling)")
-    inter_frame_mute: int = setting(20, lo=0, hi=1000, doc="pause between frames; sets the frame rate")
+    inter_frame_mute: int = setting(20, lo=0, hi=1000,
+                                    doc="pause between frames; sets the frame rate")
     median_filter: bool = setting(False, doc="camera's median filter")
     mean_filter: bool = setting(False, doc="camera's mean filter")
-    average_determination: int = setting(1, lo=1, hi=100,
-                                         doc="images the camera averages into one (its temporal filter)")
+    average_determination: int = setting(
+        1, lo=1, hi=100, doc="images the camera averages into one (its temporal filter)")
 
     def frontend_args(self) -> tuple[int, ...]:
         """The 8 integers of ``MDAXMLSetFrontendData`` (and of the read-back after its code)."""

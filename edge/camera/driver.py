@@ -245,7 +245,8 @@ class O3D201Camera(CameraContext):
                 logger.warning("camera %s: connection attempt %d failed: %s; next in %.2f s",
                                self.address, attempt, err, pause)
                 if self._stop.wait(pause):
-                    raise CameraInitError(f"camera {self.address}: closed while connecting") from err
+                    raise CameraInitError(
+                        f"camera {self.address}: closed while connecting") from err
                 pause = min(2 * pause, cfg.reconnect_backoff_max_s)
 
     def _connect(self) -> _Session:

@@ -31,7 +31,7 @@ import time
 import xmlrpc.client
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 from xmlrpc.server import SimpleXMLRPCRequestHandler, SimpleXMLRPCServer
 
@@ -61,7 +61,7 @@ FACTORY_FRONTEND = (0, 1, 0, 0, 500, 1500, 20, 20)
 FrameSource = Callable[[int], Frame]
 
 
-class Fault(str, Enum):
+class Fault(StrEnum):
     """Faults :meth:`CameraEmulator.inject` can arm (the CLI takes the values)."""
 
     CLOSE_MID_BLOCK = "close-mid-block"  # send half of a block, then close the image connection

@@ -45,7 +45,8 @@ class ExposureReport:
     def summary(self) -> str:
         amp = "" if self.median_amplitude is None else f", amplitude {self.median_amplitude:.0f}"
         text = (f"valid {100 * (1 - self.invalid):.1f} %, over-exposed "
-                f"{100 * self.overexposed:.1f} %, under-exposed {100 * self.underexposed:.1f} %{amp}")
+                f"{100 * self.overexposed:.1f} %, under-exposed "
+                f"{100 * self.underexposed:.1f} %{amp}")
         return "; ".join((text, *self.hints))
 
 
@@ -118,10 +119,10 @@ def average_frames(frames: Sequence[Frame], min_valid: int | None = None) -> Fra
     keep = count >= need
     x, y = mean([f.x for f in frames]), mean([f.y for f in frames])
     z = np.where(keep, mean([f.z for f in frames]), code).astype(np.float32)
+    amplitudes = [f.amplitude for f in frames if f.amplitude is not None]
     amplitude = None
-    if all(f.amplitude is not None for f in frames):
-        amplitude = np.mean([f.amplitude for f in frames], axis=0, dtype=np.float64)
-        amplitude = amplitude.astype(np.float32)
+    if len(amplitudes) == len(frames):
+        amplitude = np.mean(amplitudes, axis=0, dtype=np.float64).astype(np.float32)
     return make_frame(np.where(keep, x, 0.0).astype(np.float32),
                       np.where(keep, y, 0.0).astype(np.float32), z, amplitude,
                       source=f"<mean of {len(frames)} frames from {frames[0].source}>")

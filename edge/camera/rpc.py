@@ -74,11 +74,9 @@ class RpcClient:
                               f"starting with a return code")
         code = reply[0]
         if code != 0:
-            meaning = RETURN_CODES.get(code, "")
-            raise CameraReplyError(
-                f"{method} on {self.address} returned {code}" + (f" ({meaning})" if meaning else ""),
-                method=method, code=code,
-            )
+            meaning = f" ({RETURN_CODES[code]})" if code in RETURN_CODES else ""
+            raise CameraReplyError(f"{method} on {self.address} returned {code}{meaning}",
+                                   method=method, code=code)
         return reply
 
     def call_raw(self, method: str, *args: Any) -> Any:

@@ -13,16 +13,18 @@ from hypothesis import strategies as st
 from edge.camera import codec
 from edge.camera.codec import ImageType
 from edge.errors import CameraFrameError
-from edge.frame import make_frame
+from edge.frame import Frame, make_frame
 
-SETTINGS = settings(max_examples=60, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.large_base_example])
+SETTINGS = settings(
+    max_examples=60, deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.large_base_example],
+)
 float32s = st.floats(width=32, allow_nan=True, allow_infinity=True)
 
 
 @st.composite
 def pixel_images(draw: st.DrawFn) -> np.ndarray:
-    """Any float32 bit patterns (NaN payloads, infinities, subnormals), some chosen by hypothesis."""
+    """Any float32 bit patterns (NaN payloads, infinities, subnormals), a few from hypothesis."""
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     image = rng.integers(0, 2**32, (codec.ROWS, codec.COLS), dtype=np.uint32).view(np.float32)
     for index, value in draw(st.lists(st.tuples(st.integers(0, image.size - 1), float32s),
@@ -130,7 +132,7 @@ def test_a_changed_byte_is_refused_exactly_when_it_changes_a_checked_word(
                ("data_size", "header_size", "image_type", "valid_image", "error_code")]
     before = np.frombuffer(good, codec.WIRE_FLOAT, count=21)
     after = np.frombuffer(bytes(data), codec.WIRE_FLOAT, count=21)
-    changed = any(not before[i] == after[i] for i in checked)  # by value: -0.0 == 0.0
+    changed = any(before[i] != after[i] for i in checked)  # by value: -0.0 == 0.0
     try:
         block = codec.decode_block(bytes(data))
         codec.check_block(block, ImageType.Z)
@@ -185,7 +187,7 @@ def test_bad_axis_maps_are_named(axis_map: tuple[str, ...], message: str) -> Non
 
 
 @st.composite
-def o3d_frames(draw: st.DrawFn):  # type: ignore[no-untyped-def]
+def o3d_frames(draw: st.DrawFn) -> Frame:
     """Frames with any mix of valid, over- and under-exposed pixels (x, y of those kept)."""
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     shape = (codec.ROWS, codec.COLS)
@@ -201,7 +203,9 @@ def o3d_frames(draw: st.DrawFn):  # type: ignore[no-untyped-def]
 
 @SETTINGS
 @given(o3d_frames(), st.sampled_from(AXIS_MAPS))
-def test_frame_to_images_to_frame_keeps_every_bit_and_the_invalid_codes(frame, axis_map) -> None:  # type: ignore[no-untyped-def]
+def test_frame_to_images_to_frame_keeps_every_bit_and_the_invalid_codes(
+    frame: Frame, axis_map: tuple[str, str, str]
+) -> None:
     images = codec.frame_images(frame, axis_map)
     back = codec.assemble_frame(images, axis_map)
     for key in ("x", "y", "z", "amplitude"):
@@ -212,7 +216,7 @@ def test_frame_to_images_to_frame_keeps_every_bit_and_the_invalid_codes(frame, a
 
 @SETTINGS
 @given(o3d_frames())
-def test_frames_from_distance_and_normals_match_the_xyz_images(frame) -> None:  # type: ignore[no-untyped-def]
+def test_frames_from_distance_and_normals_match_the_xyz_images(frame: Frame) -> None:
     images = codec.frame_images(frame)
     del images[ImageType.X], images[ImageType.Y], images[ImageType.Z]
     back = codec.assemble_frame(images)

@@ -18,9 +18,11 @@ import pytest
 from edge.camera import CameraConfig, CameraEmulator, O3D201Camera, query_info
 from edge.errors import CameraInitError
 
+Target = tuple[CameraConfig, CameraEmulator | None]
+
 
 @pytest.fixture(params=["emulator", "camera"])
-def target(request: pytest.FixtureRequest) -> Iterator[tuple[CameraConfig, CameraEmulator | None]]:
+def target(request: pytest.FixtureRequest) -> Iterator[Target]:
     """A camera configuration, and the emulator behind it when there is one."""
     if request.param == "camera":
         host = request.config.getoption("camera_host", default=None)
@@ -42,7 +44,7 @@ def counter(source: str) -> int:
     return int(match.group(1))
 
 
-def test_open_names_the_device_and_reads_back_the_settings(target) -> None:  # type: ignore[no-untyped-def]
+def test_open_names_the_device_and_reads_back_the_settings(target: Target) -> None:
     cfg, _ = target
     with O3D201Camera(cfg) as camera:
         info = camera.info
@@ -56,7 +58,7 @@ def test_open_names_the_device_and_reads_back_the_settings(target) -> None:  # t
             assert info.settings.get(key, value) == value, key
 
 
-def test_grab_gives_whole_frames_in_the_camera_frame(target) -> None:  # type: ignore[no-untyped-def]
+def test_grab_gives_whole_frames_in_the_camera_frame(target: Target) -> None:
     cfg, emulator = target
     with O3D201Camera(cfg) as camera:
         first, second = camera.grab(), camera.grab()
@@ -76,7 +78,7 @@ def test_grab_gives_whole_frames_in_the_camera_frame(target) -> None:  # type: i
                                       getattr(sent, key).view(np.uint32)), key
 
 
-def test_close_is_idempotent_leaves_no_thread_and_frees_the_session(target) -> None:  # type: ignore[no-untyped-def]
+def test_close_is_idempotent_leaves_no_thread_and_frees_the_session(target: Target) -> None:
     cfg, emulator = target
     camera = O3D201Camera(cfg)
     camera.open()
@@ -91,7 +93,7 @@ def test_close_is_idempotent_leaves_no_thread_and_frees_the_session(target) -> N
         assert again.grab().shape == (50, 64)
 
 
-def test_a_second_client_is_refused_while_the_first_holds_the_session(target) -> None:  # type: ignore[no-untyped-def]
+def test_a_second_client_is_refused_while_the_first_holds_the_session(target: Target) -> None:
     cfg, _ = target
     other = dataclasses.replace(cfg, client_ip="192.0.2.77", connect_timeout_s=0.3)
     with O3D201Camera(cfg):
@@ -102,7 +104,7 @@ def test_a_second_client_is_refused_while_the_first_holds_the_session(target) ->
             query_info(other)
 
 
-def test_camera_info_reads_without_taking_the_camera(target) -> None:  # type: ignore[no-untyped-def]
+def test_camera_info_reads_without_taking_the_camera(target: Target) -> None:
     cfg, emulator = target
     info = query_info(cfg)
     assert info.device and info.firmware and "modulation" in info.settings

@@ -11,19 +11,21 @@ import http.client
 import socket
 import time
 import xmlrpc.client
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import closing, contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from edge.camera import CameraEmulator, FrameFolder, O3D201Camera, codec
+from edge.camera import CameraConfig, CameraEmulator, FrameFolder, O3D201Camera, codec
 from edge.camera.channel import ImageChannel
-from edge.camera.emulator import NO_IMAGE, NO_SESSION
+from edge.camera.emulator import NO_IMAGE, NO_SESSION, FrameSource
 from edge.camera.rpc import RpcClient
 from edge.errors import CameraError, CameraReplyError, CameraTimeoutError, FrameError
 from edge.frame import Frame, save_frame
+
+MakeConfig = Callable[..., CameraConfig]  # the conftest's ``config`` fixture
 
 
 @contextmanager
@@ -118,7 +120,7 @@ def test_image_connections_need_a_session_with_the_image_server_on(
             assert second.recv(1) == b""  # one image connection at a time
 
 
-def test_the_103_float_header_variant(frame_source, config) -> None:  # type: ignore[no-untyped-def]
+def test_the_103_float_header_variant(frame_source: FrameSource, config: MakeConfig) -> None:
     with CameraEmulator(frame_source, header_floats=103) as emulator:
         cfg = config(xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port)
         with O3D201Camera(cfg) as camera:
@@ -126,7 +128,9 @@ def test_the_103_float_header_variant(frame_source, config) -> None:  # type: ig
         assert np.array_equal(frame.z.view(np.uint32), emulator.served[-1].z.view(np.uint32))
 
 
-def test_another_firmware_axis_convention_is_undone_by_the_axis_map(frame_source, config) -> None:  # type: ignore[no-untyped-def]
+def test_another_firmware_axis_convention_is_undone_by_the_axis_map(
+    frame_source: FrameSource, config: MakeConfig
+) -> None:
     firmware_axes = ("-y", "x", "z")
     with CameraEmulator(frame_source, axis_map=firmware_axes) as emulator:
         cfg = config(xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port)
@@ -142,7 +146,7 @@ def test_another_firmware_axis_convention_is_undone_by_the_axis_map(frame_source
                               getattr(sent, key).view(np.uint32)), key
 
 
-def test_frames_from_distance_and_normals(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_frames_from_distance_and_normals(emulator: CameraEmulator, config: MakeConfig) -> None:
     with O3D201Camera(config(xyz_source="normals")) as camera:
         frame = camera.grab()
     sent = emulator.served[-1]
@@ -150,19 +154,21 @@ def test_frames_from_distance_and_normals(emulator, config) -> None:  # type: ig
     assert np.allclose(frame.points()[frame.valid], sent.points()[sent.valid], atol=1e-5)
 
 
-def test_a_failing_frame_source_is_a_trigger_error_not_a_crash(config) -> None:  # type: ignore[no-untyped-def]
+def test_a_failing_frame_source_is_a_trigger_error_not_a_crash(config: MakeConfig) -> None:
     def broken(n: int) -> Frame:
         raise FrameError(f"frame {n}: unreadable")
 
     with CameraEmulator(broken) as emulator:
         cfg = config(xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port,
                      grab_attempts=1)
-        with O3D201Camera(cfg) as camera:
-            with pytest.raises(CameraReplyError, match=f"MDAXMLTriggerImage .*returned {NO_IMAGE}"):
-                camera.grab()
+        camera = O3D201Camera(cfg)
+        with camera, pytest.raises(CameraReplyError, match=f"TriggerImage .*returned {NO_IMAGE}"):
+            camera.grab()
 
 
-def test_recorded_frames_are_served_from_a_folder(tmp_path: Path, frames, config) -> None:  # type: ignore[no-untyped-def]
+def test_recorded_frames_are_served_from_a_folder(
+    tmp_path: Path, frames: list[Frame], config: MakeConfig
+) -> None:
     for k, frame in enumerate(frames[:2]):
         save_frame(frame, tmp_path / f"{k}.npz")
     with CameraEmulator(FrameFolder(tmp_path)) as emulator:

@@ -7,12 +7,13 @@ the machine is shared. No test asserts how fast something went.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 
-from edge.camera import CameraEmulator, Fault, O3D201Camera
-from edge.camera.emulator import INJECTED_FAULT
+from edge.camera import CameraConfig, CameraEmulator, Fault, O3D201Camera
+from edge.camera.emulator import INJECTED_FAULT, FrameSource
 from edge.errors import (
     CameraError,
     CameraFrameError,
@@ -24,6 +25,8 @@ from edge.errors import (
 from edge.frame import Frame
 
 MARGIN_S = 10.0  # on top of a configured timeout, for a busy machine
+MakeConfig = Callable[..., CameraConfig]  # the conftest's ``config`` fixture
+WaitFor = Callable[..., bool]
 
 
 def same_bits(got: Frame, sent: Frame) -> bool:
@@ -38,7 +41,9 @@ def check_recovers(camera: O3D201Camera, emulator: CameraEmulator) -> None:
     assert camera.connected and camera.last_error is None
 
 
-def test_connection_closed_mid_block_is_never_a_frame(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_connection_closed_mid_block_is_never_a_frame(
+    emulator: CameraEmulator, config: MakeConfig
+) -> None:
     with O3D201Camera(config(grab_attempts=1)) as camera:
         emulator.inject(Fault.CLOSE_MID_BLOCK)
         with pytest.raises(CameraError, match=r"block 1 of 5 \('d'\): connection closed by the "
@@ -49,7 +54,9 @@ def test_connection_closed_mid_block_is_never_a_frame(emulator, config) -> None:
         check_recovers(camera, emulator)
 
 
-def test_a_grab_reconnects_and_retries_once_by_default(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_a_grab_reconnects_and_retries_once_by_default(
+    emulator: CameraEmulator, config: MakeConfig
+) -> None:
     with O3D201Camera(config()) as camera:
         emulator.inject(Fault.CLOSE_MID_BLOCK)
         frame = camera.grab()  # attempt 1 fails mid-block, attempt 2 after reconnecting
@@ -57,7 +64,9 @@ def test_a_grab_reconnects_and_retries_once_by_default(emulator, config) -> None
         assert emulator.calls["MDAXMLConnectCP"] == 2
 
 
-def test_a_stalled_image_channel_times_out_then_recovers(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_a_stalled_image_channel_times_out_then_recovers(
+    emulator: CameraEmulator, config: MakeConfig
+) -> None:
     with O3D201Camera(config(grab_attempts=1, frame_timeout_s=0.5)) as camera:
         emulator.inject(Fault.STALL)
         started = time.monotonic()
@@ -68,7 +77,9 @@ def test_a_stalled_image_channel_times_out_then_recovers(emulator, config) -> No
         check_recovers(camera, emulator)
 
 
-def test_a_truncated_block_is_caught_by_the_next_header(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_a_truncated_block_is_caught_by_the_next_header(
+    emulator: CameraEmulator, config: MakeConfig
+) -> None:
     with O3D201Camera(config()) as camera:
         emulator.inject(Fault.TRUNCATED_BLOCK)
         connects = emulator.calls["MDAXMLConnectCP"]
@@ -79,7 +90,7 @@ def test_a_truncated_block_is_caught_by_the_next_header(emulator, config) -> Non
         assert emulator.calls["MDAXMLConnectCP"] == connects  # image channel re-opened only
 
 
-def test_a_wrong_header_size_is_refused(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_a_wrong_header_size_is_refused(emulator: CameraEmulator, config: MakeConfig) -> None:
     with O3D201Camera(config()) as camera:
         emulator.inject(Fault.WRONG_HEADER_SIZE)
         with pytest.raises(CameraFrameError, match=r"block 2 of 5 \('i'\): header field"):
@@ -87,7 +98,9 @@ def test_a_wrong_header_size_is_refused(emulator, config) -> None:  # type: igno
         check_recovers(camera, emulator)
 
 
-def test_a_lying_header_size_beyond_any_header_is_named(frame_source, config) -> None:  # type: ignore[no-untyped-def]
+def test_a_lying_header_size_beyond_any_header_is_named(
+    frame_source: FrameSource, config: MakeConfig
+) -> None:
     # 256 floats + 36 bytes is no header length at all: refused at the first block.
     with CameraEmulator(frame_source, header_floats=256) as emulator:
         cfg = config(xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port)
@@ -99,7 +112,9 @@ def test_a_lying_header_size_beyond_any_header_is_named(frame_source, config) ->
             check_recovers(camera, emulator)
 
 
-def test_an_image_marked_invalid_is_refused_and_the_channel_stays_in_step(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_an_image_marked_invalid_is_refused_and_the_channel_stays_in_step(
+    emulator: CameraEmulator, config: MakeConfig
+) -> None:
     with O3D201Camera(config()) as camera:
         emulator.inject(Fault.INVALID_IMAGE)
         with pytest.raises(CameraFrameError, match=r"block 1 of 5 \('d'\): the camera marks the "
@@ -112,7 +127,9 @@ def test_an_image_marked_invalid_is_refused_and_the_channel_stays_in_step(emulat
         assert emulator.calls["MDAXMLConnectCP"] == 1
 
 
-def test_xmlrpc_faults_name_method_and_code_and_clear(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_xmlrpc_faults_name_method_and_code_and_clear(
+    emulator: CameraEmulator, config: MakeConfig
+) -> None:
     with O3D201Camera(config()) as camera:
         emulator.inject(Fault.XMLRPC_FAULT, times=None, method="MDAXMLTriggerImage")
         with pytest.raises(CameraReplyError, match=r"MDAXMLTriggerImage on 127.0.0.1:\d+: XML-RPC "
@@ -123,7 +140,9 @@ def test_xmlrpc_faults_name_method_and_code_and_clear(emulator, config) -> None:
         check_recovers(camera, emulator)
 
 
-def test_a_refused_setting_fails_open_at_once_and_names_it(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_a_refused_setting_fails_open_at_once_and_names_it(
+    emulator: CameraEmulator, config: MakeConfig
+) -> None:
     emulator.inject(Fault.XMLRPC_FAULT, method="MDAXMLSetFrontendData")
     with pytest.raises(CameraInitError, match=r"refused a setting: MDAXMLSetFrontendData .*fault "
                                               r"-9") as info:
@@ -133,7 +152,9 @@ def test_a_refused_setting_fails_open_at_once_and_names_it(emulator, config) -> 
     assert emulator.session_ip is None  # the half-made session was given back
 
 
-def test_settings_the_camera_did_not_take_are_named(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_settings_the_camera_did_not_take_are_named(
+    emulator: CameraEmulator, config: MakeConfig
+) -> None:
     readback = [0, 0, 1, 0, 0, 480, 1500, 20, 20]  # integration time 1 clamped to 480
     emulator._methods["MDAXMLGetFrontendData"] = lambda: readback
     with pytest.raises(CameraInitError, match=r"did not take the settings; read back: "
@@ -145,7 +166,9 @@ def test_settings_the_camera_did_not_take_are_named(emulator, config) -> None:  
     assert emulator.calls["MDAXMLSetFrontendData"] == 1
 
 
-def test_a_stalled_heartbeat_is_a_lost_session_that_comes_back(emulator, config, wait_for) -> None:  # type: ignore[no-untyped-def]
+def test_a_stalled_heartbeat_is_a_lost_session_that_comes_back(
+    emulator: CameraEmulator, config: MakeConfig, wait_for: WaitFor
+) -> None:
     with O3D201Camera(config(xmlrpc_timeout_s=0.3)) as camera:
         emulator.inject(Fault.XMLRPC_STALL, method="MDAXMLHeartbeat")
         assert wait_for(lambda: isinstance(camera.last_error, CameraTimeoutError))
@@ -154,7 +177,9 @@ def test_a_stalled_heartbeat_is_a_lost_session_that_comes_back(emulator, config,
         check_recovers(camera, emulator)
 
 
-def test_a_lapsed_heartbeat_drops_the_session_and_the_grab_reconnects(frame_source, config, wait_for) -> None:  # type: ignore[no-untyped-def]
+def test_a_lapsed_heartbeat_drops_the_session_and_the_grab_reconnects(
+    frame_source: FrameSource, config: MakeConfig, wait_for: WaitFor
+) -> None:
     with CameraEmulator(frame_source, heartbeat_timeout_s=0.3) as emulator:
         cfg = config(xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port,
                      heartbeat_period_s=30.0)  # far too slow for this camera's watchdog
@@ -165,7 +190,9 @@ def test_a_lapsed_heartbeat_drops_the_session_and_the_grab_reconnects(frame_sour
             assert emulator.calls["MDAXMLConnectCP"] == 2
 
 
-def test_heartbeats_keep_the_session_past_the_watchdog(frame_source, config) -> None:  # type: ignore[no-untyped-def]
+def test_heartbeats_keep_the_session_past_the_watchdog(
+    frame_source: FrameSource, config: MakeConfig
+) -> None:
     with CameraEmulator(frame_source, heartbeat_timeout_s=1.0) as emulator:
         cfg = config(xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port,
                      heartbeat_period_s=0.1)
@@ -179,7 +206,9 @@ def test_heartbeats_keep_the_session_past_the_watchdog(frame_source, config) -> 
         assert emulator.calls["MDAXMLHeartbeat"] >= 3
 
 
-def test_a_rebooting_camera_fails_grabs_quickly_then_is_reconnected(emulator, config, wait_for) -> None:  # type: ignore[no-untyped-def]
+def test_a_rebooting_camera_fails_grabs_quickly_then_is_reconnected(
+    emulator: CameraEmulator, config: MakeConfig, wait_for: WaitFor
+) -> None:
     with O3D201Camera(config(xmlrpc_timeout_s=1.0)) as camera:
         camera.grab()
         emulator.reboot(1.5)
@@ -190,14 +219,16 @@ def test_a_rebooting_camera_fails_grabs_quickly_then_is_reconnected(emulator, co
         check_recovers(camera, emulator)
 
 
-def test_open_waits_for_a_camera_that_is_still_booting(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_open_waits_for_a_camera_that_is_still_booting(
+    emulator: CameraEmulator, config: MakeConfig
+) -> None:
     emulator.reboot(1.0)
     time.sleep(0.1)  # let the emulator go down
     with O3D201Camera(config(connect_timeout_s=30.0)) as camera:
         check_recovers(camera, emulator)
 
 
-def test_open_gives_up_with_the_last_reason(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_open_gives_up_with_the_last_reason(emulator: CameraEmulator, config: MakeConfig) -> None:
     emulator.reboot(60.0)
     time.sleep(0.1)
     started = time.monotonic()
@@ -207,7 +238,9 @@ def test_open_gives_up_with_the_last_reason(emulator, config) -> None:  # type: 
     assert time.monotonic() - started < 0.5 + MARGIN_S
 
 
-def test_close_returns_when_the_camera_is_gone(emulator, config) -> None:  # type: ignore[no-untyped-def]
+def test_close_returns_when_the_camera_is_gone(
+    emulator: CameraEmulator, config: MakeConfig
+) -> None:
     camera = O3D201Camera(config(xmlrpc_timeout_s=0.5))
     camera.open()
     emulator.close()
@@ -220,6 +253,6 @@ def test_close_returns_when_the_camera_is_gone(emulator, config) -> None:  # typ
         camera.open()
 
 
-def test_grab_before_open_is_an_error(config) -> None:  # type: ignore[no-untyped-def]
+def test_grab_before_open_is_an_error(config: MakeConfig) -> None:
     with pytest.raises(CameraError, match="before open"):
         O3D201Camera(config()).grab()
