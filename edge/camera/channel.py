@@ -17,6 +17,9 @@ from edge.errors import CameraError, CameraTimeoutError
 
 logger = logging.getLogger(__name__)
 
+SEND_TIMEOUT_S = 1.0  # a few request bytes on an open connection
+QUIT_TIMEOUT_S = 0.2  # 'q' at close is a courtesy: do not wait for a dead camera
+
 
 class ImageChannel:
     """One TCP connection to the camera's image server.
@@ -88,7 +91,7 @@ class ImageChannel:
             return
         if send_quit:
             try:
-                sock.settimeout(0.2)
+                sock.settimeout(QUIT_TIMEOUT_S)
                 sock.sendall(codec.QUIT)
             except OSError as err:
                 logger.debug("image channel %s: 'q' not sent: %s", self.address, err)
@@ -97,7 +100,7 @@ class ImageChannel:
     def _send(self, data: bytes) -> None:
         sock = self._open_socket()
         try:
-            sock.settimeout(1.0)
+            sock.settimeout(SEND_TIMEOUT_S)
             sock.sendall(data)
         except OSError as err:
             self.close(send_quit=False)

@@ -162,6 +162,9 @@ class O3D201Camera(CameraContext):
                 except CameraFrameError as err:
                     self.last_error = err
                     raise
+                except CameraInitError as err:  # a reconnection the camera refused
+                    self.last_error = err
+                    raise
                 except CameraError as err:
                     self.last_error = err
                     self._drop_session(err)
@@ -264,8 +267,7 @@ class O3D201Camera(CameraContext):
             connected = True
             reported_port = self._configure(rpc)
             settings, notes = read_settings(rpc)
-            if cfg.apply_settings:
-                self._verify(settings)
+            self._verify(settings)
             channel = ImageChannel(cfg.host, cfg.data_port, cfg.xmlrpc_timeout_s)
         except BaseException:
             if connected:
@@ -309,14 +311,16 @@ class O3D201Camera(CameraContext):
         return reported
 
     def _verify(self, settings: dict[str, int]) -> None:
+        """Compare what the camera reads back with what it was told (where it tells)."""
         fe = self.config.frontend
-        wanted = {"modulation": fe.modulation, "sampling_mode": fe.sampling_mode,
-                  "integration_time_1": fe.integration_time_1,
-                  "integration_time_2": fe.integration_time_2,
-                  "inter_frame_mute": fe.inter_frame_mute, "median_filter": int(fe.median_filter),
-                  "mean_filter": int(fe.mean_filter),
-                  "average_determination": fe.average_determination,
-                  "trigger_mode": SOFTWARE_TRIGGER, "program": LIVE_IMAGE_PROGRAM}
+        wanted = {"trigger_mode": SOFTWARE_TRIGGER, "program": LIVE_IMAGE_PROGRAM}
+        if self.config.apply_settings:
+            wanted |= {"modulation": fe.modulation, "sampling_mode": fe.sampling_mode,
+                       "integration_time_1": fe.integration_time_1,
+                       "integration_time_2": fe.integration_time_2,
+                       "inter_frame_mute": fe.inter_frame_mute,
+                       "median_filter": int(fe.median_filter), "mean_filter": int(fe.mean_filter),
+                       "average_determination": fe.average_determination}
         wrong = [f"{key} = {settings[key]} (set {value})" for key, value in wanted.items()
                  if key in settings and settings[key] != value]
         if wrong:

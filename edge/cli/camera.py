@@ -112,6 +112,9 @@ def output_paths(out: Path, count: int) -> list[Path]:
         return paths
     if count == 1 and not out.is_dir():
         return [out]
+    if out.suffix == ".npz":
+        raise ConfigError(f"--out {text}: with --count {count} give a folder or a pattern "
+                          f"with {{n}}")
     return [out / f"frame-{k:04d}.npz" for k in range(count)]
 
 

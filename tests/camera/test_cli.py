@@ -93,6 +93,9 @@ def test_bad_output_patterns_are_refused_before_connecting(
     assert "not a pattern with {n}" in capsys.readouterr().err
     assert main(["grab", "--host", "127.0.0.1", "--count", "2",
                  "--out", str(tmp_path / "same-{n:.0}.npz")]) == 2
+    assert main(["grab", "--host", "127.0.0.1", "--count", "2",
+                 "--out", str(tmp_path / "two.npz")]) == 2
+    assert "give a folder or a pattern" in capsys.readouterr().err
 
 
 def test_camera_info_prints_device_firmware_and_settings(

@@ -166,6 +166,14 @@ def test_settings_the_camera_did_not_take_are_named(
     assert emulator.calls["MDAXMLSetFrontendData"] == 1
 
 
+def test_a_camera_that_will_not_take_the_software_trigger_fails_open(
+    emulator: CameraEmulator, config: MakeConfig
+) -> None:
+    emulator._methods["MDAXMLGetTrigger"] = lambda: [0, 3]  # stays in free run
+    with pytest.raises(CameraInitError, match=r"trigger_mode = 3 \(set 4\)"):
+        O3D201Camera(config(apply_settings=False)).open()
+
+
 def test_a_stalled_heartbeat_is_a_lost_session_that_comes_back(
     emulator: CameraEmulator, config: MakeConfig, wait_for: WaitFor
 ) -> None:
