@@ -379,13 +379,20 @@ class O3D201Camera(CameraContext):
                 self._lock.release()
 
 
-def handshake(rpc: RpcClient, cfg: CameraConfig, watchdog: bool) -> tuple[str, str, str]:
-    """``MDAXMLDisconnectCP`` then ``MDAXMLConnectCP``; ``(client_ip, firmware, device)``."""
+def handshake(rpc: RpcClient, cfg: CameraConfig, watchdog: bool,
+              clear_stale: bool = True) -> tuple[str, str, str]:
+    """``MDAXMLConnectCP``; ``(client_ip, firmware, device)``.
+
+    ``clear_stale`` first sends ``MDAXMLDisconnectCP`` with our address, which
+    ends a session this machine left behind (after a crash), and also one
+    another program on this machine holds.
+    """
     client_ip = cfg.client_ip or local_address(cfg.host, cfg.xmlrpc_port)
-    try:
-        rpc.call("MDAXMLDisconnectCP", client_ip)
-    except CameraReplyError as err:
-        logger.debug("MDAXMLDisconnectCP before connecting: %s", err)  # no session: fine
+    if clear_stale:
+        try:
+            rpc.call("MDAXMLDisconnectCP", client_ip)
+        except CameraReplyError as err:
+            logger.debug("MDAXMLDisconnectCP before connecting: %s", err)  # no session: fine
     reply = rpc.call("MDAXMLConnectCP", client_ip, int(watchdog))
     firmware = str(reply[1]) if len(reply) > 1 else "?"
     device = str(reply[2]) if len(reply) > 2 else "?"
@@ -423,6 +430,9 @@ def read_settings(rpc: RpcClient) -> tuple[dict[str, int], tuple[str, ...]]:
 def query_info(config: CameraConfig) -> CameraInfo:
     """Connect without the watchdog, read everything, disconnect; changes no setting.
 
+    One attempt, and no ``MDAXMLDisconnectCP`` first: a running appliance's
+    session (even one on this machine) is left alone and this fails with -120.
+
     Raises
     ------
     CameraInitError
@@ -431,7 +441,7 @@ def query_info(config: CameraConfig) -> CameraInfo:
     address = f"{config.host}:{config.xmlrpc_port}"
     rpc = RpcClient(config.host, config.xmlrpc_port, config.xmlrpc_timeout_s)
     try:
-        client_ip, firmware, device = handshake(rpc, config, watchdog=False)
+        client_ip, firmware, device = handshake(rpc, config, watchdog=False, clear_stale=False)
         try:
             settings, notes = read_settings(rpc)
             try:

@@ -26,8 +26,10 @@ from edge.frame import Frame, save_frame
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     g = sub.add_parser("grab", help="record frames from an O3D201 (or its emulator)")
     _connection_arguments(g)
+    g.add_argument("--connect-timeout", type=float,
+                   help="seconds to keep trying to connect (default 10)")
     g.add_argument("--count", type=int, default=1, help="frames to record (default 1)")
-    g.add_argument("--out", required=True, type=Path,
+    g.add_argument("--out", required=True,
                    help="frame file (.npz); with --count > 1 a folder, or a pattern with "
                         "{n} such as 'rec/frame-{n:04d}.npz'")
     g.add_argument("--keep-settings", action="store_true",
@@ -75,8 +77,6 @@ def _connection_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--xmlrpc-port", type=int, help="XML-RPC port (default 8080)")
     p.add_argument("--data-port", type=int, help="image port (default 50002)")
     p.add_argument("--config", type=Path, help="configuration file (its 'camera' section)")
-    p.add_argument("--connect-timeout", type=float,
-                   help="seconds to keep trying to connect (default 10)")
 
 
 def camera_config(args: argparse.Namespace) -> CameraConfig:
@@ -88,7 +88,7 @@ def camera_config(args: argparse.Namespace) -> CameraConfig:
             raise ConfigError(f"{args.config}: must be a mapping of sections")
         config = build(CameraConfig, data.get("camera", {}), str(args.config), "camera")
     flags = {"host": args.host, "xmlrpc_port": args.xmlrpc_port, "data_port": args.data_port,
-             "connect_timeout_s": args.connect_timeout}
+             "connect_timeout_s": getattr(args, "connect_timeout", None)}
     if getattr(args, "keep_settings", False):
         flags["apply_settings"] = False
     try:
@@ -97,11 +97,14 @@ def camera_config(args: argparse.Namespace) -> CameraConfig:
         raise ConfigError(f"command line: {err}") from err
 
 
-def output_paths(out: Path, count: int) -> list[Path]:
-    """Where ``edge grab`` writes: a file, a folder of ``frame-NNNN.npz`` or a ``{n}`` pattern."""
+def output_paths(text: str, count: int) -> list[Path]:
+    """Where ``edge grab`` writes: a file, a folder of ``frame-NNNN.npz`` or a ``{n}`` pattern.
+
+    A folder is an existing one, a name ending in ``/``, or any name with ``count > 1``.
+    """
     if count < 1:
         raise ConfigError(f"--count must be at least 1, got {count}")
-    text = str(out)
+    out = Path(text)
     if "{" in text:
         try:
             paths = [Path(text.format(n=k)) for k in range(count)]
@@ -110,7 +113,7 @@ def output_paths(out: Path, count: int) -> list[Path]:
         if len(set(paths)) != count:
             raise ConfigError(f"--out {text!r} gives the same file name for several frames")
         return paths
-    if count == 1 and not out.is_dir():
+    if count == 1 and not out.is_dir() and not text.endswith(("/", "\\")):
         return [out]
     if out.suffix == ".npz":
         raise ConfigError(f"--out {text}: with --count {count} give a folder or a pattern "

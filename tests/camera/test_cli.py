@@ -50,6 +50,8 @@ def test_grab_writes_exactly_the_frames_the_camera_served(
 def test_grab_to_one_file_or_a_pattern(emulator: CameraEmulator, tmp_path: Path) -> None:
     assert main(["grab", *ports(emulator), "--out", str(tmp_path / "one.npz")]) == 0
     assert identical(load_frame(tmp_path / "one.npz"), emulator.served[-1])
+    assert main(["grab", *ports(emulator), "--out", f"{tmp_path / 'dir'}/"]) == 0
+    assert identical(load_frame(tmp_path / "dir" / "frame-0000.npz"), emulator.served[-1])
     pattern = str(tmp_path / "p" / "shot-{n:02d}.npz")
     assert main(["grab", *ports(emulator), "--count", "2", "--out", pattern]) == 0
     assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["shot-00.npz", "shot-01.npz"]

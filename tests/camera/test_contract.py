@@ -112,3 +112,7 @@ def test_camera_info_reads_without_taking_the_camera(target: Target) -> None:
         assert "MDAXMLTriggerImage" in info.methods
         assert emulator.session_ip is None
         assert emulator.calls["MDAXMLSetFrontendData"] == 0
+    with O3D201Camera(cfg) as camera:  # a running appliance on this very machine ...
+        with pytest.raises(CameraInitError, match="-120"):
+            query_info(cfg)  # ... is not kicked off the camera by camera-info
+        camera.grab()
