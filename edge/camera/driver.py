@@ -69,10 +69,7 @@ class _Session:
             self.channel.close(send_quit=polite)
             self.channel = None
         if polite:
-            try:
-                self.rpc.call("MDAXMLDisconnectCP", self.client_ip)
-            except CameraError as err:
-                logger.info("MDAXMLDisconnectCP at close: %s", err)
+            disconnect(self.rpc, self.client_ip)
         self.rpc.close()
 
 
@@ -159,10 +156,7 @@ class O3D201Camera(CameraContext):
                 try:
                     session = self._usable_session()
                     frame = self._grab_once(session)
-                except CameraFrameError as err:
-                    self.last_error = err
-                    raise
-                except CameraInitError as err:  # a reconnection the camera refused
+                except (CameraFrameError, CameraInitError) as err:  # a retry would not help
                     self.last_error = err
                     raise
                 except CameraError as err:
@@ -271,10 +265,7 @@ class O3D201Camera(CameraContext):
             channel = ImageChannel(cfg.host, cfg.data_port, cfg.xmlrpc_timeout_s)
         except BaseException:
             if connected:
-                try:
-                    rpc.call("MDAXMLDisconnectCP", client_ip)
-                except CameraError as err:
-                    logger.debug("MDAXMLDisconnectCP after a failed connect: %s", err)
+                disconnect(rpc, client_ip)
             rpc.close()
             raise
         info = CameraInfo(device, firmware, self.address, settings, reported_port, (), notes)
@@ -440,25 +431,30 @@ def query_info(config: CameraConfig) -> CameraInfo:
     """
     address = f"{config.host}:{config.xmlrpc_port}"
     rpc = RpcClient(config.host, config.xmlrpc_port, config.xmlrpc_timeout_s)
+    client_ip = ""
     try:
         client_ip, firmware, device = handshake(rpc, config, watchdog=False, clear_stale=False)
+        settings, notes = read_settings(rpc)
         try:
-            settings, notes = read_settings(rpc)
-            try:
-                methods = rpc.call_raw("system.listMethods")
-            except CameraReplyError as err:
-                methods, notes = [], (*notes, str(err))
-        finally:
-            try:
-                rpc.call("MDAXMLDisconnectCP", client_ip)
-            except CameraError as err:
-                logger.info("MDAXMLDisconnectCP: %s", err)
+            methods = rpc.call_raw("system.listMethods")
+        except CameraReplyError as err:
+            methods, notes = [], (*notes, str(err))
     except CameraError as err:
         raise CameraInitError(f"camera {address}: {err}") from err
     finally:
+        if client_ip:
+            disconnect(rpc, client_ip)
         rpc.close()
     listed = tuple(str(m) for m in methods) if isinstance(methods, list) else ()
-    return CameraInfo(device, firmware, address, settings, None, listed, tuple(notes))
+    return CameraInfo(device, firmware, address, settings, None, listed, notes)
+
+
+def disconnect(rpc: RpcClient, client_ip: str) -> None:
+    """``MDAXMLDisconnectCP``, best effort: a camera that is gone is not an error here."""
+    try:
+        rpc.call("MDAXMLDisconnectCP", client_ip)
+    except CameraError as err:
+        logger.info("MDAXMLDisconnectCP on %s: %s", rpc.address, err)
 
 
 def local_address(host: str, port: int) -> str:
