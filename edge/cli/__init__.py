@@ -20,12 +20,9 @@ from edge.errors import EdgeError
 # Sub-command modules, in the order ``edge --help`` lists them.
 COMMAND_MODULES = (
     "edge.cli.detection",
-COMMAND_MODULES = (
-    "edge.cli.detection",
     "edge.cli.camera",
     "edge.cli.rfid",
     "edge.cli.models",
-)
 )
 
 EXIT_ERROR = 2
