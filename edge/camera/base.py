@@ -23,9 +23,15 @@ class CameraInfo:
     notes: tuple[str, ...] = ()  # what could not be read, and why
 
     def to_dict(self) -> dict[str, Any]:
-        return {"device": self.device, "firmware": self.firmware, "address": self.address,
-                "settings": dict(self.settings), "data_port": self.data_port,
-                "methods": list(self.methods), "notes": list(self.notes)}
+        return {
+            "device": self.device,
+            "firmware": self.firmware,
+            "address": self.address,
+            "settings": dict(self.settings),
+            "data_port": self.data_port,
+            "methods": list(self.methods),
+            "notes": list(self.notes),
+        }
 
 
 @runtime_checkable
@@ -63,6 +69,10 @@ class CameraContext:
         self.open()
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.close()

@@ -38,7 +38,8 @@ class ImageChannel:
             self._sock: socket.socket | None = socket.create_connection((host, port), timeout_s)
         except TimeoutError as err:
             raise CameraTimeoutError(
-                f"image channel {self.address}: no connection within {timeout_s:g} s") from err
+                f"image channel {self.address}: no connection within {timeout_s:g} s"
+            ) from err
         except OSError as err:
             raise CameraError(f"image channel {self.address}: cannot connect: {err}") from err
         self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -121,13 +122,16 @@ class ImageChannel:
                 n = sock.recv_into(view[got:])
             except TimeoutError as err:
                 raise CameraTimeoutError(
-                    f"{what}: {got} of {count} bytes within the frame timeout") from err
+                    f"{what}: {got} of {count} bytes within the frame timeout"
+                ) from err
             except OSError as err:
-                raise CameraError(f"{what}: connection failed after {got} of {count} bytes: "
-                                  f"{err}") from err
+                raise CameraError(
+                    f"{what}: connection failed after {got} of {count} bytes: {err}"
+                ) from err
             if n == 0:
-                raise CameraError(f"{what}: connection closed by the camera after {got} of "
-                                  f"{count} bytes")
+                raise CameraError(
+                    f"{what}: connection closed by the camera after {got} of {count} bytes"
+                )
             got += n
         return bytes(buf)
 
@@ -135,4 +139,3 @@ class ImageChannel:
         if self._sock is None:
             raise CameraError(f"image channel {self.address} is closed")
         return self._sock
-

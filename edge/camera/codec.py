@@ -149,8 +149,13 @@ def make_header(kind: ImageType, header_floats: int = 94, **fields: float) -> Bl
     if unknown:
         raise ValueError(f"unknown header field(s) {unknown}; known: {sorted(HEADER_WORDS)}")
     words = [0.0] * header_floats
-    values = {"data_size": PIXEL_BYTES, "header_size": header_floats * WORD,
-              "image_type": int(kind), "valid_image": 1, **fields}
+    values = {
+        "data_size": PIXEL_BYTES,
+        "header_size": header_floats * WORD,
+        "image_type": int(kind),
+        "valid_image": 1,
+        **fields,
+    }
     for name, value in values.items():
         words[HEADER_WORDS[name]] = float(value)
     return BlockHeader.from_words(words)
@@ -178,9 +183,12 @@ def block_lengths(prefix: bytes, what: str = "block") -> tuple[int, int]:
             f"{what}: header field DataSize = {data_size:g}, expected {PIXEL_BYTES} "
             f"({ROWS}x{COLS} float32 pixels)"
         )
-    if not (math.isfinite(header_size) and header_size.is_integer()
-            and MIN_HEADER_BYTES <= header_size <= MAX_HEADER_BYTES
-            and header_size % WORD == 0):
+    if not (
+        math.isfinite(header_size)
+        and header_size.is_integer()
+        and MIN_HEADER_BYTES <= header_size <= MAX_HEADER_BYTES
+        and header_size % WORD == 0
+    ):
         raise CameraFrameError(
             f"{what}: header field HeaderSize = {header_size:g} bytes is not a header length "
             f"(a multiple of {WORD} in [{MIN_HEADER_BYTES}, {MAX_HEADER_BYTES}]; "
@@ -192,8 +200,9 @@ def block_lengths(prefix: bytes, what: str = "block") -> tuple[int, int]:
 def decode_block(data: bytes, what: str = "block") -> Block:
     """Decode one whole block (header and pixels); its length must match its header."""
     if len(data) < PREFIX_BYTES:
-        raise CameraFrameError(f"{what}: {len(data)} bytes, not even a block's first "
-                               f"{PREFIX_BYTES}")
+        raise CameraFrameError(
+            f"{what}: {len(data)} bytes, not even a block's first {PREFIX_BYTES}"
+        )
     header_size, data_size = block_lengths(data[:PREFIX_BYTES], what)
     if len(data) != header_size + data_size:
         raise CameraFrameError(
@@ -225,8 +234,9 @@ def check_same_frame(blocks: Mapping[ImageType, Block], what: str = "frame") -> 
     """Refuse blocks whose frame counters (header word ``Version``) differ."""
     counters = {kind.name.lower(): block.header.version for kind, block in blocks.items()}
     if len(set(counters.values())) > 1:
-        raise CameraFrameError(f"{what}: blocks come from different frames (frame counters "
-                               f"{counters})")
+        raise CameraFrameError(
+            f"{what}: blocks come from different frames (frame counters {counters})"
+        )
 
 
 def request(letters: str, fresh: bool = True) -> bytes:
@@ -241,8 +251,9 @@ def request(letters: str, fresh: bool = True) -> bytes:
 # --------------------------------------------------------------------------- axes
 
 
-def parse_axis_map(axis_map: tuple[str, str, str]) -> tuple[tuple[int, int, int],
-                                                             tuple[float, float, float]]:
+def parse_axis_map(
+    axis_map: tuple[str, str, str],
+) -> tuple[tuple[int, int, int], tuple[float, float, float]]:
     """Indices and signs of the camera images that give the frame's x, y and z.
 
     ``("x", "y", "z")`` takes the camera's images as they are; ``("-y", "x",
@@ -308,8 +319,10 @@ def assemble_frame(
         raw = [_image(images, t, source) for t in (ImageType.X, ImageType.Y, ImageType.Z)]
     elif all(t in images for t in (ImageType.NORMAL_X, ImageType.NORMAL_Y, ImageType.NORMAL_Z)):
         valid = distance > 0
-        raw = [np.where(valid, distance * _image(images, t, source), np.float32(0.0))
-               for t in (ImageType.NORMAL_X, ImageType.NORMAL_Y, ImageType.NORMAL_Z)]
+        raw = [
+            np.where(valid, distance * _image(images, t, source), np.float32(0.0))
+            for t in (ImageType.NORMAL_X, ImageType.NORMAL_Y, ImageType.NORMAL_Z)
+        ]
     else:
         raise CameraFrameError(f"{source}: need the x, y, z images or the three normals")
     x, y, z = (raw[i] if s > 0 else -raw[i] for i, s in zip(indices, signs, strict=True))
@@ -347,8 +360,9 @@ def frame_images(
     distance = np.where(valid, norm, frame.z).astype(np.float32)
     safe = np.where(valid & (norm > 0), norm, 1.0)
     normals = np.where(valid[..., None], points / safe[..., None], 0.0).astype(np.float32)
-    amplitude = (frame.amplitude if frame.amplitude is not None
-                 else np.zeros((ROWS, COLS), np.float32))
+    amplitude = (
+        frame.amplitude if frame.amplitude is not None else np.zeros((ROWS, COLS), np.float32)
+    )
     return {
         ImageType.DISTANCE: distance,
         ImageType.AMPLITUDE: amplitude.astype(np.float32),

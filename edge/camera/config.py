@@ -25,23 +25,39 @@ class FrontendSettings:
     50 to 5000 are used; most likely microseconds).
     """
 
-    modulation: int = setting(1, lo=0, hi=3, doc="modulation channel: 0 = 23 MHz, 1 = 20.4 "
-                              "MHz, 2 = 20.6 MHz, 3 = double; one channel per camera in a cell")
+    modulation: int = setting(
+        1,
+        lo=0,
+        hi=3,
+        doc="modulation channel: 0 = 23 MHz, 1 = 20.4 "
+        "MHz, 2 = 20.6 MHz, 3 = double; one channel per camera in a cell",
+    )
     sampling_mode: int = setting(0, lo=0, hi=1, doc="0 = single, 1 = double (high dynamic range)")
     integration_time_1: int = setting(500, lo=1, hi=10000, doc="first integration time")
-    integration_time_2: int = setting(1500, lo=1, hi=10000,
-                                      doc="second integration time (double sampling)")
-    inter_frame_mute: int = setting(20, lo=0, hi=1000,
-                                    doc="pause between frames; sets the frame rate")
+    integration_time_2: int = setting(
+        1500, lo=1, hi=10000, doc="second integration time (double sampling)"
+    )
+    inter_frame_mute: int = setting(
+        20, lo=0, hi=1000, doc="pause between frames; sets the frame rate"
+    )
     median_filter: bool = setting(False, doc="camera's median filter")
     mean_filter: bool = setting(False, doc="camera's mean filter")
     average_determination: int = setting(
-        1, lo=1, hi=100, doc="images the camera averages into one (its temporal filter)")
+        1, lo=1, hi=100, doc="images the camera averages into one (its temporal filter)"
+    )
 
     def frontend_args(self) -> tuple[int, ...]:
         """The 8 integers of ``MDAXMLSetFrontendData`` (and of the read-back after its code)."""
-        return (0, self.modulation, self.sampling_mode, 0, self.integration_time_1,
-                self.integration_time_2, 20, self.inter_frame_mute)
+        return (
+            0,
+            self.modulation,
+            self.sampling_mode,
+            0,
+            self.integration_time_1,
+            self.integration_time_2,
+            20,
+            self.inter_frame_mute,
+        )
 
 
 @dataclass(frozen=True)
@@ -49,38 +65,54 @@ class CameraConfig:
     """Everything the camera part needs; defaults suit one O3D201 at its factory address."""
 
     kind: Literal["o3d201", "replay"] = setting(
-        "o3d201", doc="o3d201 = the camera (or its emulator); replay = recorded frames")
-    host: str = setting("192.168.0.69", doc="camera address (factory default .69; some "
-                                            "units and sources say 192.168.0.63)")
+        "o3d201", doc="o3d201 = the camera (or its emulator); replay = recorded frames"
+    )
+    host: str = setting(
+        "192.168.0.69",
+        doc="camera address (factory default .69; some units and sources say 192.168.0.63)",
+    )
     xmlrpc_port: int = setting(8080, lo=1, hi=65535, doc="XML-RPC (configuration) port")
     data_port: int = setting(50002, lo=1, hi=65535, doc="image channel port")
-    client_ip: str = setting("", doc="own address given to MDAXMLConnectCP; empty = the local "
-                                     "address of the route to the camera")
+    client_ip: str = setting(
+        "",
+        doc="own address given to MDAXMLConnectCP; empty = the local "
+        "address of the route to the camera",
+    )
     heartbeat: bool = setting(True, doc="ask for the camera's watchdog and keep it fed")
-    heartbeat_period_s: float = setting(3.0, lo=0.05, hi=60.0,
-                                        doc="seconds between MDAXMLHeartbeat calls")
+    heartbeat_period_s: float = setting(
+        3.0, lo=0.05, hi=60.0, doc="seconds between MDAXMLHeartbeat calls"
+    )
     xmlrpc_timeout_s: float = setting(2.0, lo=0.05, hi=60.0, doc="timeout of one XML-RPC call")
-    frame_timeout_s: float = setting(2.0, lo=0.05, hi=60.0,
-                                     doc="time allowed for all blocks of one frame to arrive")
-    connect_timeout_s: float = setting(10.0, lo=0.0, hi=600.0,
-                                       doc="open(): keep trying to connect this long")
-    reconnect_backoff_s: float = setting(0.5, lo=0.01, hi=60.0,
-                                         doc="first pause between reconnection attempts")
-    reconnect_backoff_max_s: float = setting(30.0, lo=0.01, hi=600.0,
-                                             doc="longest pause (the pause doubles up to it)")
+    frame_timeout_s: float = setting(
+        2.0, lo=0.05, hi=60.0, doc="time allowed for all blocks of one frame to arrive"
+    )
+    connect_timeout_s: float = setting(
+        10.0, lo=0.0, hi=600.0, doc="open(): keep trying to connect this long"
+    )
+    reconnect_backoff_s: float = setting(
+        0.5, lo=0.01, hi=60.0, doc="first pause between reconnection attempts"
+    )
+    reconnect_backoff_max_s: float = setting(
+        30.0, lo=0.01, hi=600.0, doc="longest pause (the pause doubles up to it)"
+    )
     grab_attempts: int = setting(2, lo=1, hi=5, doc="tries per grab when the connection is lost")
     fresh_frames: bool = setting(True, doc="ask for a synchronised fresh frame (upper-case letter)")
     xyz_source: Literal["xyz", "normals"] = setting(
-        "xyz", doc="xyz = the camera's x/y/z images; normals = distance * unit normal")
+        "xyz", doc="xyz = the camera's x/y/z images; normals = distance * unit normal"
+    )
     axis_map: tuple[str, str, str] = setting(
-        ("x", "y", "z"), doc="camera image (and sign) giving the frame's x, y, z, e.g. [-y, x, z]")
-    check_frame_counter: bool = setting(True, doc="refuse a frame whose blocks carry "
-                                                  "different frame counters")
-    apply_settings: bool = setting(True, doc="apply the front-end settings on connect (false: "
-                                             "keep the camera's own)")
+        ("x", "y", "z"), doc="camera image (and sign) giving the frame's x, y, z, e.g. [-y, x, z]"
+    )
+    check_frame_counter: bool = setting(
+        True, doc="refuse a frame whose blocks carry different frame counters"
+    )
+    apply_settings: bool = setting(
+        True, doc="apply the front-end settings on connect (false: keep the camera's own)"
+    )
     frontend: FrontendSettings = setting(FrontendSettings())
-    average_count: int = setting(1, lo=1, hi=50,
-                                 doc="frames the cycle averages per acquisition (host side)")
+    average_count: int = setting(
+        1, lo=1, hi=50, doc="frames the cycle averages per acquisition (host side)"
+    )
     quality: QualityLimits = setting(QualityLimits())
     replay_path: str = setting("", doc="kind replay: folder of .npz frame files")
     replay_loop: bool = setting(True, doc="kind replay: start again after the last frame")

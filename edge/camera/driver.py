@@ -130,8 +130,9 @@ class O3D201Camera(CameraContext):
             self._opened = True
             info = self._session.info
         if self._keeper is None:
-            self._keeper = threading.Thread(target=self._keep, name="edge-camera-keeper",
-                                            daemon=True)
+            self._keeper = threading.Thread(
+                target=self._keep, name="edge-camera-keeper", daemon=True
+            )
             self._keeper.start()
         return info
 
@@ -164,8 +165,13 @@ class O3D201Camera(CameraContext):
                     self._drop_session(err)
                     if attempt == attempts:
                         raise
-                    logger.warning("camera %s: grab attempt %d of %d failed: %s; reconnecting",
-                                   self.address, attempt, attempts, err)
+                    logger.warning(
+                        "camera %s: grab attempt %d of %d failed: %s; reconnecting",
+                        self.address,
+                        attempt,
+                        attempts,
+                        err,
+                    )
                     continue
                 self.last_error = None
                 return frame
@@ -179,11 +185,15 @@ class O3D201Camera(CameraContext):
         if keeper is not None:
             keeper.join(self._lock_wait_s)
             if keeper.is_alive():
-                logger.error("camera %s: keeper thread did not stop within %.1f s",
-                             self.address, self._lock_wait_s)
+                logger.error(
+                    "camera %s: keeper thread did not stop within %.1f s",
+                    self.address,
+                    self._lock_wait_s,
+                )
         if not self._lock.acquire(timeout=self._lock_wait_s):
-            logger.error("camera %s: close() could not get the session; sockets left to the OS",
-                         self.address)
+            logger.error(
+                "camera %s: close() could not get the session; sockets left to the OS", self.address
+            )
             return
         try:
             session, self._session = self._session, None
@@ -198,8 +208,9 @@ class O3D201Camera(CameraContext):
     @contextmanager
     def _locked(self, what: str) -> Iterator[None]:
         if not self._lock.acquire(timeout=self._lock_wait_s):
-            raise CameraTimeoutError(f"camera {self.address}: {what}() waited "
-                                     f"{self._lock_wait_s:g} s for the session")
+            raise CameraTimeoutError(
+                f"camera {self.address}: {what}() waited {self._lock_wait_s:g} s for the session"
+            )
         try:
             yield
         finally:
@@ -238,12 +249,19 @@ class O3D201Camera(CameraContext):
                 if left <= pause:
                     raise CameraInitError(
                         f"camera {self.address}: no session after {attempt} attempt(s) in "
-                        f"{cfg.connect_timeout_s:g} s: {err}") from err
-                logger.warning("camera %s: connection attempt %d failed: %s; next in %.2f s",
-                               self.address, attempt, err, pause)
+                        f"{cfg.connect_timeout_s:g} s: {err}"
+                    ) from err
+                logger.warning(
+                    "camera %s: connection attempt %d failed: %s; next in %.2f s",
+                    self.address,
+                    attempt,
+                    err,
+                    pause,
+                )
                 if self._stop.wait(pause):
                     raise CameraInitError(
-                        f"camera {self.address}: closed while connecting") from err
+                        f"camera {self.address}: closed while connecting"
+                    ) from err
                 pause = min(2 * pause, cfg.reconnect_backoff_max_s)
 
     def _connect(self) -> _Session:
@@ -269,8 +287,9 @@ class O3D201Camera(CameraContext):
             rpc.close()
             raise
         info = CameraInfo(device, firmware, self.address, settings, reported_port, (), notes)
-        logger.info("camera %s: connected as %s, %s firmware %s", self.address, client_ip,
-                    device, firmware)
+        logger.info(
+            "camera %s: connected as %s, %s firmware %s", self.address, client_ip, device, firmware
+        )
         return _Session(rpc, channel, client_ip, info)
 
     def _configure(self, rpc: RpcClient) -> int | None:
@@ -297,8 +316,12 @@ class O3D201Camera(CameraContext):
             if method == "MDAXMLSetWorkingMode" and len(reply) > 1 and isinstance(reply[1], int):
                 reported = reply[1]
         if reported is not None and reported != cfg.data_port:
-            logger.warning("camera %s reports image port %s; using the configured %s",
-                           self.address, reported, cfg.data_port)
+            logger.warning(
+                "camera %s reports image port %s; using the configured %s",
+                self.address,
+                reported,
+                cfg.data_port,
+            )
         return reported
 
     def _verify(self, settings: dict[str, int]) -> None:
@@ -306,17 +329,25 @@ class O3D201Camera(CameraContext):
         fe = self.config.frontend
         wanted = {"trigger_mode": SOFTWARE_TRIGGER, "program": LIVE_IMAGE_PROGRAM}
         if self.config.apply_settings:
-            wanted |= {"modulation": fe.modulation, "sampling_mode": fe.sampling_mode,
-                       "integration_time_1": fe.integration_time_1,
-                       "integration_time_2": fe.integration_time_2,
-                       "inter_frame_mute": fe.inter_frame_mute,
-                       "median_filter": int(fe.median_filter), "mean_filter": int(fe.mean_filter),
-                       "average_determination": fe.average_determination}
-        wrong = [f"{key} = {settings[key]} (set {value})" for key, value in wanted.items()
-                 if key in settings and settings[key] != value]
+            wanted |= {
+                "modulation": fe.modulation,
+                "sampling_mode": fe.sampling_mode,
+                "integration_time_1": fe.integration_time_1,
+                "integration_time_2": fe.integration_time_2,
+                "inter_frame_mute": fe.inter_frame_mute,
+                "median_filter": int(fe.median_filter),
+                "mean_filter": int(fe.mean_filter),
+                "average_determination": fe.average_determination,
+            }
+        wrong = [
+            f"{key} = {settings[key]} (set {value})"
+            for key, value in wanted.items()
+            if key in settings and settings[key] != value
+        ]
         if wrong:
-            raise CameraInitError(f"camera {self.address} did not take the settings; read back: "
-                                  + ", ".join(wrong))
+            raise CameraInitError(
+                f"camera {self.address} did not take the settings; read back: " + ", ".join(wrong)
+            )
 
     def _grab_once(self, session: _Session) -> Frame:
         cfg = self.config
@@ -328,8 +359,9 @@ class O3D201Camera(CameraContext):
         source = f"<o3d201 {cfg.host} frame {counter}>"
         if cfg.check_frame_counter:
             codec.check_same_frame(blocks, source)
-        return codec.assemble_frame({kind: b.pixels for kind, b in blocks.items()},
-                                    cfg.axis_map, source)
+        return codec.assemble_frame(
+            {kind: b.pixels for kind, b in blocks.items()}, cfg.axis_map, source
+        )
 
     # ------------------------------------------------------------------ keeper
 
@@ -361,8 +393,12 @@ class O3D201Camera(CameraContext):
                 wait = cfg.heartbeat_period_s
             except EdgeError as err:
                 self.last_error = err
-                logger.warning("camera %s: reconnection failed: %s; next try in %.2f s",
-                               self.address, err, pause)
+                logger.warning(
+                    "camera %s: reconnection failed: %s; next try in %.2f s",
+                    self.address,
+                    err,
+                    pause,
+                )
                 pause = min(2 * pause, cfg.reconnect_backoff_max_s)
             except Exception:  # a bug: log it, keep the heartbeat alive
                 logger.exception("camera %s: keeper error", self.address)
@@ -370,8 +406,9 @@ class O3D201Camera(CameraContext):
                 self._lock.release()
 
 
-def handshake(rpc: RpcClient, cfg: CameraConfig, watchdog: bool,
-              clear_stale: bool = True) -> tuple[str, str, str]:
+def handshake(
+    rpc: RpcClient, cfg: CameraConfig, watchdog: bool, clear_stale: bool = True
+) -> tuple[str, str, str]:
     """``MDAXMLConnectCP``; ``(client_ip, firmware, device)``.
 
     ``clear_stale`` first sends ``MDAXMLDisconnectCP`` with our address, which
@@ -395,8 +432,13 @@ def read_settings(rpc: RpcClient) -> tuple[dict[str, int], tuple[str, ...]]:
     settings: dict[str, int] = {}
     notes: list[str] = []
     readers = {
-        "MDAXMLGetFrontendData": {"modulation": 2, "sampling_mode": 3, "integration_time_1": 5,
-                                  "integration_time_2": 6, "inter_frame_mute": 8},
+        "MDAXMLGetFrontendData": {
+            "modulation": 2,
+            "sampling_mode": 3,
+            "integration_time_1": 5,
+            "integration_time_2": 6,
+            "inter_frame_mute": 8,
+        },
         "MDAXMLGetProgram": {"program": 1},
         "MDAXMLGetTrigger": {"trigger_mode": 1},
         "MDAXMLGetWorkingMode": {"working_mode": 1},
@@ -465,4 +507,3 @@ def local_address(host: str, port: int) -> str:
             return str(probe.getsockname()[0])
     except OSError as err:
         raise CameraError(f"camera {host}: no route to it ({err}); set client_ip") from err
-

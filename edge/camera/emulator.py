@@ -73,8 +73,13 @@ class Fault(StrEnum):
     XMLRPC_STALL = "xmlrpc-stall"  # an XML-RPC call is answered only after stall_s
 
 
-BLOCK_FAULTS = (Fault.CLOSE_MID_BLOCK, Fault.STALL, Fault.TRUNCATED_BLOCK,
-                Fault.WRONG_HEADER_SIZE, Fault.INVALID_IMAGE)
+BLOCK_FAULTS = (
+    Fault.CLOSE_MID_BLOCK,
+    Fault.STALL,
+    Fault.TRUNCATED_BLOCK,
+    Fault.WRONG_HEADER_SIZE,
+    Fault.INVALID_IMAGE,
+)
 CALL_FAULTS = (Fault.XMLRPC_FAULT, Fault.XMLRPC_STALL)
 
 
@@ -199,8 +204,9 @@ class CameraEmulator:
             "MDAXMLGetMedianFilterStatus": lambda: [0, self._median],
             "MDAXMLSetMeanFilterStatus": self._setter("_mean", lambda v: v in (0, 1), arity=1),
             "MDAXMLGetMeanFilterStatus": lambda: [0, self._mean],
-            "MDAXMLSetAverageDetermination": self._setter("_average", lambda v: 1 <= v <= 100,
-                                                          arity=3),
+            "MDAXMLSetAverageDetermination": self._setter(
+                "_average", lambda v: 1 <= v <= 100, arity=3
+            ),
             "MDAXMLGetAverageDetermination": lambda: [0, self._average],
             "MDAXMLTriggerImage": self._trigger,
         }
@@ -222,11 +228,15 @@ class CameraEmulator:
         if self._thread is not None:
             return self
         self._listen()
-        self._thread = threading.Thread(target=self._run, name="edge-camera-emulator",
-                                        daemon=True)
+        self._thread = threading.Thread(target=self._run, name="edge-camera-emulator", daemon=True)
         self._thread.start()
-        logger.info("camera emulator: XML-RPC on %s:%d, images on %s:%d", self.host,
-                    self.xmlrpc_port, self.host, self.data_port)
+        logger.info(
+            "camera emulator: XML-RPC on %s:%d, images on %s:%d",
+            self.host,
+            self.xmlrpc_port,
+            self.host,
+            self.data_port,
+        )
         return self
 
     def inject(self, fault: Fault | str, times: int | None = 1, method: str | None = None) -> None:
@@ -303,19 +313,25 @@ class CameraEmulator:
                 logger.warning("%s; retrying", err)
                 self._down_until = now + 0.2
         session = self._session
-        if (session is not None and session.watchdog
-                and now - session.last_heartbeat > self.heartbeat_timeout_s):
-            logger.info("camera emulator: heartbeat of %s lapsed, session dropped",
-                        session.client_ip)
+        if (
+            session is not None
+            and session.watchdog
+            and now - session.last_heartbeat > self.heartbeat_timeout_s
+        ):
+            logger.info(
+                "camera emulator: heartbeat of %s lapsed, session dropped", session.client_ip
+            )
             self._end_session()
 
     def _listen(self) -> None:
         try:
-            server = _Server((self.host, self.xmlrpc_port), requestHandler=_Handler,
-                             logRequests=False)
+            server = _Server(
+                (self.host, self.xmlrpc_port), requestHandler=_Handler, logRequests=False
+            )
         except OSError as err:
-            raise DeviceInitError(f"camera emulator: cannot listen on {self.host}:"
-                                  f"{self.xmlrpc_port}: {err}") from err
+            raise DeviceInitError(
+                f"camera emulator: cannot listen on {self.host}:{self.xmlrpc_port}: {err}"
+            ) from err
         server.timeout = 0
         server.register_introspection_functions()
         server.register_instance(_Dispatcher(self))
@@ -323,8 +339,9 @@ class CameraEmulator:
             listener = socket.create_server((self.host, self.data_port), reuse_port=False)
         except OSError as err:
             server.server_close()
-            raise DeviceInitError(f"camera emulator: cannot listen on {self.host}:"
-                                  f"{self.data_port}: {err}") from err
+            raise DeviceInitError(
+                f"camera emulator: cannot listen on {self.host}:{self.data_port}: {err}"
+            ) from err
         listener.setblocking(False)
         self.xmlrpc_port = server.server_address[1]
         self.data_port = listener.getsockname()[1]
@@ -370,8 +387,11 @@ class CameraEmulator:
         except OSError:
             return
         if self._client is not None or self._session is None or self._working_mode != 1:
-            logger.info("camera emulator: image connection from %s refused (%s)", peer,
-                        "one at a time" if self._client else "no session with image server on")
+            logger.info(
+                "camera emulator: image connection from %s refused (%s)",
+                peer,
+                "one at a time" if self._client else "no session with image server on",
+            )
             sock.close()
             return
         sock.setblocking(False)
@@ -442,8 +462,9 @@ class CameraEmulator:
             client.stalled = True
             client.pending.clear()
             return
-        data = codec.encode_block(codec.make_header(kind, header_floats, **fields),
-                                  self._images[kind])
+        data = codec.encode_block(
+            codec.make_header(kind, header_floats, **fields), self._images[kind]
+        )
         if fault is Fault.TRUNCATED_BLOCK:
             data = data[:-TRUNCATE_BYTES]
         elif fault is Fault.CLOSE_MID_BLOCK:
@@ -464,13 +485,20 @@ class CameraEmulator:
         fe = self._frontend
         stamp = self._captured_at - self._started
         return {
-            "version": float(self._counter), "sampling_mode": fe[2], "illu_mode": 3,
+            "version": float(self._counter),
+            "sampling_mode": fe[2],
+            "illu_mode": 3,
             "frequency_mode": fe[1],
             "unambiguous_range": SPEED_OF_LIGHT / 2 / MODULATION_HZ[fe[1]],
-            "evaluation_time_ms": 40.0, "integration_time_0": fe[4], "integration_time_1": fe[5],
-            "timestamp_s": float(int(stamp)), "timestamp_us": float(int(stamp % 1 * 1e6)),
-            "median_filter": self._median, "mean_filter": self._mean,
-            "trigger_mode": self._trigger_mode, "inter_frame_mute": fe[7],
+            "evaluation_time_ms": 40.0,
+            "integration_time_0": fe[4],
+            "integration_time_1": fe[5],
+            "timestamp_s": float(int(stamp)),
+            "timestamp_us": float(int(stamp % 1 * 1e6)),
+            "median_filter": self._median,
+            "mean_filter": self._mean,
+            "trigger_mode": self._trigger_mode,
+            "inter_frame_mute": fe[7],
         }
 
     def _capture(self) -> bool:
@@ -551,9 +579,11 @@ class CameraEmulator:
             self._drop_client()
         return [0, self.data_port]
 
-    def _setter(self, attribute: str, ok: Callable[[int], bool],
-                arity: int) -> Callable[..., list[Any]]:
+    def _setter(
+        self, attribute: str, ok: Callable[[int], bool], arity: int
+    ) -> Callable[..., list[Any]]:
         """A ``Set...`` method storing its last argument (``(0, 0, value)`` or ``(value)``)."""
+
         def set_value(*args: int) -> list[Any]:
             if len(args) != arity:
                 raise TypeError(f"takes {arity} argument(s), got {len(args)}")
@@ -563,6 +593,7 @@ class CameraEmulator:
                 return [BAD_ARGUMENT]
             setattr(self, attribute, args[-1])
             return [0]
+
         return set_value
 
     def _set_frontend(self, *values: int) -> list[Any]:
@@ -571,8 +602,13 @@ class CameraEmulator:
         if self._session is None:
             return [NO_SESSION]
         _, mod, sampling, _, int1, int2, _, mute = values
-        if not (mod in MODULATION_HZ and sampling in (0, 1) and 1 <= int1 <= 10000
-                and 1 <= int2 <= 10000 and 0 <= mute <= 1000):
+        if not (
+            mod in MODULATION_HZ
+            and sampling in (0, 1)
+            and 1 <= int1 <= 10000
+            and 1 <= int2 <= 10000
+            and 0 <= mute <= 1000
+        ):
             return [BAD_ARGUMENT]
         self._frontend = list(values)
         return [0]

@@ -20,12 +20,15 @@ from edge.frame import OVEREXPOSED, UNDEREXPOSED, Frame, make_frame
 class QualityLimits:
     """When a frame's exposure is worth a warning (shares of all pixels, 0..1)."""
 
-    max_overexposed: float = setting(0.10, lo=0.0, hi=1.0,
-                                     doc="over-exposed share (z = -1) above which to warn")
-    max_underexposed: float = setting(0.10, lo=0.0, hi=1.0,
-                                      doc="under-exposed share (z = -2) above which to warn")
-    max_invalid: float = setting(0.25, lo=0.0, hi=1.0,
-                                 doc="share of all invalid pixels above which to warn")
+    max_overexposed: float = setting(
+        0.10, lo=0.0, hi=1.0, doc="over-exposed share (z = -1) above which to warn"
+    )
+    max_underexposed: float = setting(
+        0.10, lo=0.0, hi=1.0, doc="under-exposed share (z = -2) above which to warn"
+    )
+    max_invalid: float = setting(
+        0.25, lo=0.0, hi=1.0, doc="share of all invalid pixels above which to warn"
+    )
 
 
 @dataclass(frozen=True)
@@ -44,9 +47,11 @@ class ExposureReport:
 
     def summary(self) -> str:
         amp = "" if self.median_amplitude is None else f", amplitude {self.median_amplitude:.0f}"
-        text = (f"valid {100 * (1 - self.invalid):.1f} %, over-exposed "
-                f"{100 * self.overexposed:.1f} %, under-exposed "
-                f"{100 * self.underexposed:.1f} %{amp}")
+        text = (
+            f"valid {100 * (1 - self.invalid):.1f} %, over-exposed "
+            f"{100 * self.overexposed:.1f} %, under-exposed "
+            f"{100 * self.underexposed:.1f} %{amp}"
+        )
         return "; ".join((text, *self.hints))
 
 
@@ -63,14 +68,19 @@ def check_exposure(frame: Frame, limits: QualityLimits | None = None) -> Exposur
     invalid = invalid_share(frame)
     hints: list[str] = []
     if over > limits.max_overexposed:
-        hints.append(f"integration time too long or surface too shiny: {100 * over:.0f} % "
-                     f"over-exposed (limit {100 * limits.max_overexposed:.0f} %)")
+        hints.append(
+            f"integration time too long or surface too shiny: {100 * over:.0f} % "
+            f"over-exposed (limit {100 * limits.max_overexposed:.0f} %)"
+        )
     if under > limits.max_underexposed:
-        hints.append(f"integration time too short or scene too dark or far: {100 * under:.0f} % "
-                     f"under-exposed (limit {100 * limits.max_underexposed:.0f} %)")
+        hints.append(
+            f"integration time too short or scene too dark or far: {100 * under:.0f} % "
+            f"under-exposed (limit {100 * limits.max_underexposed:.0f} %)"
+        )
     if invalid > limits.max_invalid and not hints:
-        hints.append(f"{100 * invalid:.0f} % of the pixels invalid "
-                     f"(limit {100 * limits.max_invalid:.0f} %)")
+        hints.append(
+            f"{100 * invalid:.0f} % of the pixels invalid (limit {100 * limits.max_invalid:.0f} %)"
+        )
     valid = frame.valid
     amplitude = None
     if frame.amplitude is not None and valid.any():
@@ -114,8 +124,11 @@ def average_frames(frames: Sequence[Frame], min_valid: int | None = None) -> Fra
 
     z_stack = np.stack([f.z for f in frames])
     other = np.where(valid, np.inf, z_stack).min(axis=0)  # some frame's own invalid code
-    code = np.where((z_stack == OVEREXPOSED).any(axis=0), OVEREXPOSED,
-                    np.where((z_stack == UNDEREXPOSED).any(axis=0), UNDEREXPOSED, other))
+    code = np.where(
+        (z_stack == OVEREXPOSED).any(axis=0),
+        OVEREXPOSED,
+        np.where((z_stack == UNDEREXPOSED).any(axis=0), UNDEREXPOSED, other),
+    )
     keep = count >= need
     x, y = mean([f.x for f in frames]), mean([f.y for f in frames])
     z = np.where(keep, mean([f.z for f in frames]), code).astype(np.float32)
@@ -123,9 +136,13 @@ def average_frames(frames: Sequence[Frame], min_valid: int | None = None) -> Fra
     amplitude = None
     if len(amplitudes) == len(frames):
         amplitude = np.mean(amplitudes, axis=0, dtype=np.float64).astype(np.float32)
-    return make_frame(np.where(keep, x, 0.0).astype(np.float32),
-                      np.where(keep, y, 0.0).astype(np.float32), z, amplitude,
-                      source=f"<mean of {len(frames)} frames from {frames[0].source}>")
+    return make_frame(
+        np.where(keep, x, 0.0).astype(np.float32),
+        np.where(keep, y, 0.0).astype(np.float32),
+        z,
+        amplitude,
+        source=f"<mean of {len(frames)} frames from {frames[0].source}>",
+    )
 
 
 def acquire(camera: Camera, count: int = 1) -> Frame:

@@ -66,16 +66,16 @@ class ReplayCamera(CameraContext):
         if self._folder is None:
             self._folder = FrameFolder(self.path)
             logger.info("replay camera: %d frames in %s", len(self._folder), self.path)
-        return CameraInfo("replay", "", str(self.path),
-                          notes=(f"{len(self._folder)} frame files",))
+        return CameraInfo("replay", "", str(self.path), notes=(f"{len(self._folder)} frame files",))
 
     def grab(self) -> Frame:
         """The next recorded frame (a bad file raises :class:`~edge.errors.FrameError`)."""
         if self._folder is None:
             raise CameraError(f"replay camera {self.path}: grab() before open() or after close()")
         if self._next >= len(self._folder) and not self.loop:
-            raise CameraError(f"replay camera {self.path}: all {len(self._folder)} frames served "
-                              f"(loop is off)")
+            raise CameraError(
+                f"replay camera {self.path}: all {len(self._folder)} frames served (loop is off)"
+            )
         frame = self._folder(self._next)
         self._next += 1
         return frame

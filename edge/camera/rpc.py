@@ -52,8 +52,9 @@ class RpcClient:
         self.address = f"{host}:{port}"
         self.timeout_s = timeout_s
         self._transport = _TimeoutTransport(timeout_s)
-        self._proxy = xmlrpc.client.ServerProxy(f"http://{self.address}/RPC2",
-                                                transport=self._transport)
+        self._proxy = xmlrpc.client.ServerProxy(
+            f"http://{self.address}/RPC2", transport=self._transport
+        )
         self._lock = threading.Lock()
 
     def call(self, method: str, *args: Any) -> list[Any]:
@@ -70,13 +71,16 @@ class RpcClient:
         """
         reply = self.call_raw(method, *args)
         if not isinstance(reply, list) or not reply or not isinstance(reply[0], int):
-            raise CameraError(f"{method} on {self.address}: reply {reply!r} is not an array "
-                              f"starting with a return code")
+            raise CameraError(
+                f"{method} on {self.address}: reply {reply!r} is not an array "
+                f"starting with a return code"
+            )
         code = reply[0]
         if code != 0:
             meaning = f" ({RETURN_CODES[code]})" if code in RETURN_CODES else ""
-            raise CameraReplyError(f"{method} on {self.address} returned {code}{meaning}",
-                                   method=method, code=code)
+            raise CameraReplyError(
+                f"{method} on {self.address} returned {code}{meaning}", method=method, code=code
+            )
         return reply
 
     def call_raw(self, method: str, *args: Any) -> Any:
@@ -88,15 +92,22 @@ class RpcClient:
             except xmlrpc.client.Fault as err:
                 raise CameraReplyError(
                     f"{method} on {self.address}: XML-RPC fault {err.faultCode} "
-                    f"({err.faultString})", method=method, code=err.faultCode,
+                    f"({err.faultString})",
+                    method=method,
+                    code=err.faultCode,
                 ) from err
             except TimeoutError as err:
                 self._transport.close()  # a late answer must not be read as the next one
                 raise CameraTimeoutError(
                     f"{method} on {self.address}: no answer within {self.timeout_s:g} s"
                 ) from err
-            except (OSError, http.client.HTTPException, xmlrpc.client.Error,
-                    xml.parsers.expat.ExpatError, ValueError) as err:
+            except (
+                OSError,
+                http.client.HTTPException,
+                xmlrpc.client.Error,
+                xml.parsers.expat.ExpatError,
+                ValueError,
+            ) as err:
                 self._transport.close()
                 raise CameraError(f"{method} on {self.address}: {_describe(err)}") from err
 

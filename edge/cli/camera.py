@@ -26,14 +26,21 @@ from edge.frame import Frame, save_frame
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     g = sub.add_parser("grab", help="record frames from an O3D201 (or its emulator)")
     _connection_arguments(g)
-    g.add_argument("--connect-timeout", type=float,
-                   help="seconds to keep trying to connect (default 10)")
+    g.add_argument(
+        "--connect-timeout", type=float, help="seconds to keep trying to connect (default 10)"
+    )
     g.add_argument("--count", type=int, default=1, help="frames to record (default 1)")
-    g.add_argument("--out", required=True,
-                   help="frame file (.npz); with --count > 1 a folder, or a pattern with "
-                        "{n} such as 'rec/frame-{n:04d}.npz'")
-    g.add_argument("--keep-settings", action="store_true",
-                   help="do not apply front-end settings: record with the camera's own")
+    g.add_argument(
+        "--out",
+        required=True,
+        help="frame file (.npz); with --count > 1 a folder, or a pattern with "
+        "{n} such as 'rec/frame-{n:04d}.npz'",
+    )
+    g.add_argument(
+        "--keep-settings",
+        action="store_true",
+        help="do not apply front-end settings: record with the camera's own",
+    )
     g.set_defaults(func=cmd_grab)
 
     i = sub.add_parser("camera-info", help="print the camera's device, firmware and settings")
@@ -41,31 +48,59 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     i.add_argument("--json", action="store_true", help="one JSON object on stdout")
     i.set_defaults(func=cmd_camera_info)
 
-    e = sub.add_parser("camera-emulator",
-                       help="serve the O3D201 protocol on this machine (simulated or recorded "
-                            "frames, injectable faults)")
+    e = sub.add_parser(
+        "camera-emulator",
+        help="serve the O3D201 protocol on this machine (simulated or recorded "
+        "frames, injectable faults)",
+    )
     e.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     e.add_argument("--xmlrpc-port", type=int, default=8080, help="XML-RPC port (0: any free)")
     e.add_argument("--data-port", type=int, default=50002, help="image port (0: any free)")
     e.add_argument("--frames", type=Path, help="folder of recorded .npz frames, served in turn")
-    e.add_argument("--scenario", default="clean",
-                   help="simulated scene when no --frames (see edge simulate)")
+    e.add_argument(
+        "--scenario", default="clean", help="simulated scene when no --frames (see edge simulate)"
+    )
     e.add_argument("--seed", type=int, default=1, help="simulated scene seed")
-    e.add_argument("--scenes", type=int, default=1,
-                   help="cycle through this many simulated scenes (seeds seed, seed+1, ...)")
+    e.add_argument(
+        "--scenes",
+        type=int,
+        default=1,
+        help="cycle through this many simulated scenes (seeds seed, seed+1, ...)",
+    )
     e.add_argument("--header-floats", type=int, choices=[94, 103], default=94)
-    e.add_argument("--heartbeat-timeout", type=float, default=10.0,
-                   help="seconds without MDAXMLHeartbeat before a watchdog session is dropped")
-    e.add_argument("--axis-map", type=_axis_map, default=("x", "y", "z"),
-                   help="emulate a firmware with other axes, e.g. '-y,x,z'")
-    e.add_argument("--fault", type=_fault, action="append", default=[],
-                   metavar="NAME[:N|:always]",
-                   help="arm a fault for the next N blocks or calls (default 1): "
-                        + ", ".join(f.value for f in Fault))
-    e.add_argument("--reboot", type=_reboot, metavar="AFTER:DOWN",
-                   help="AFTER seconds from start, refuse connections for DOWN seconds")
-    e.add_argument("--duration", type=float, default=0.0,
-                   help="stop after this many seconds (default: until Ctrl-C or SIGTERM)")
+    e.add_argument(
+        "--heartbeat-timeout",
+        type=float,
+        default=10.0,
+        help="seconds without MDAXMLHeartbeat before a watchdog session is dropped",
+    )
+    e.add_argument(
+        "--axis-map",
+        type=_axis_map,
+        default=("x", "y", "z"),
+        help="emulate a firmware with other axes, e.g. '-y,x,z'",
+    )
+    e.add_argument(
+        "--fault",
+        type=_fault,
+        action="append",
+        default=[],
+        metavar="NAME[:N|:always]",
+        help="arm a fault for the next N blocks or calls (default 1): "
+        + ", ".join(f.value for f in Fault),
+    )
+    e.add_argument(
+        "--reboot",
+        type=_reboot,
+        metavar="AFTER:DOWN",
+        help="AFTER seconds from start, refuse connections for DOWN seconds",
+    )
+    e.add_argument(
+        "--duration",
+        type=float,
+        default=0.0,
+        help="stop after this many seconds (default: until Ctrl-C or SIGTERM)",
+    )
     e.set_defaults(func=cmd_camera_emulator)
 
 
@@ -87,8 +122,12 @@ def camera_config(args: argparse.Namespace) -> CameraConfig:
         if not isinstance(data, dict):
             raise ConfigError(f"{args.config}: must be a mapping of sections")
         config = build(CameraConfig, data.get("camera", {}), str(args.config), "camera")
-    flags = {"host": args.host, "xmlrpc_port": args.xmlrpc_port, "data_port": args.data_port,
-             "connect_timeout_s": getattr(args, "connect_timeout", None)}
+    flags = {
+        "host": args.host,
+        "xmlrpc_port": args.xmlrpc_port,
+        "data_port": args.data_port,
+        "connect_timeout_s": getattr(args, "connect_timeout", None),
+    }
     if getattr(args, "keep_settings", False):
         flags["apply_settings"] = False
     try:
@@ -116,8 +155,9 @@ def output_paths(text: str, count: int) -> list[Path]:
     if count == 1 and not out.is_dir() and not text.endswith(("/", "\\")):
         return [out]
     if out.suffix == ".npz":
-        raise ConfigError(f"--out {text}: with --count {count} give a folder or a pattern "
-                          f"with {{n}}")
+        raise ConfigError(
+            f"--out {text}: with --count {count} give a folder or a pattern with {{n}}"
+        )
     return [out / f"frame-{k:04d}.npz" for k in range(count)]
 
 
@@ -136,8 +176,10 @@ def cmd_grab(args: argparse.Namespace) -> int:
                 print(f"{path}: {frame.source}: {report.summary()}")
     except EdgeError:
         if written:
-            print(f"edge grab: {written} of {len(paths)} frames written before the error",
-                  file=sys.stderr)
+            print(
+                f"edge grab: {written} of {len(paths)} frames written before the error",
+                file=sys.stderr,
+            )
         raise
     return 0
 
@@ -149,8 +191,10 @@ def cmd_camera_info(args: argparse.Namespace) -> int:
         return 0
     labels = {"modulation": MODULATION_MHZ, "sampling_mode": SAMPLING_MODES}
     rows = [("camera", info.address), ("device", info.device), ("firmware", info.firmware)]
-    rows += [(key, f"{value} ({labels[key].get(value, '?')})" if key in labels else str(value))
-             for key, value in info.settings.items()]
+    rows += [
+        (key, f"{value} ({labels[key].get(value, '?')})" if key in labels else str(value))
+        for key, value in info.settings.items()
+    ]
     rows += [("note", note) for note in info.notes]
     if info.methods:
         rows.append(("methods", f"{len(info.methods)}: {' '.join(info.methods)}"))
@@ -168,12 +212,14 @@ def _fault(text: str) -> tuple[Fault, int | None]:
         fault = Fault(name)
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"unknown fault {name!r}; choose from {', '.join(f.value for f in Fault)}") from None
+            f"unknown fault {name!r}; choose from {', '.join(f.value for f in Fault)}"
+        ) from None
     if count in ("", "always"):
         return fault, (1 if count == "" else None)
     if not count.isdigit() or int(count) < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: the count must be a whole number >= 1 "
-                                         f"or 'always'")
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: the count must be a whole number >= 1 or 'always'"
+        )
     return fault, int(count)
 
 
@@ -219,9 +265,13 @@ def frame_source(args: argparse.Namespace) -> FrameSource:
 
 def cmd_camera_emulator(args: argparse.Namespace) -> int:
     emulator = CameraEmulator(
-        frame_source(args), host=args.host, xmlrpc_port=args.xmlrpc_port,
-        data_port=args.data_port, header_floats=args.header_floats,
-        heartbeat_timeout_s=args.heartbeat_timeout, axis_map=args.axis_map,
+        frame_source(args),
+        host=args.host,
+        xmlrpc_port=args.xmlrpc_port,
+        data_port=args.data_port,
+        header_floats=args.header_floats,
+        heartbeat_timeout_s=args.heartbeat_timeout,
+        axis_map=args.axis_map,
     )
     for fault, times in args.fault:
         emulator.inject(fault, times)
@@ -234,8 +284,11 @@ def cmd_camera_emulator(args: argparse.Namespace) -> int:
     started = time.monotonic()
     try:
         with emulator:
-            print(f"camera emulator: XML-RPC on {emulator.host}:{emulator.xmlrpc_port}, "
-                  f"images on {emulator.host}:{emulator.data_port}", flush=True)
+            print(
+                f"camera emulator: XML-RPC on {emulator.host}:{emulator.xmlrpc_port}, "
+                f"images on {emulator.host}:{emulator.data_port}",
+                flush=True,
+            )
             reboot = args.reboot
             while not stop.wait(0.1):
                 elapsed = time.monotonic() - started

@@ -20,10 +20,14 @@ from edge.store.config import StoreKind
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     common = argparse.ArgumentParser(add_help=False)
     where = common.add_argument_group("store")
-    where.add_argument("--store", metavar="PATH",
-                       help="SQLite file, or a folder of model files (read-only)")
-    where.add_argument("--kind", choices=["sqlite", "yaml"],
-                       help="store kind (default: yaml for an existing folder, else sqlite)")
+    where.add_argument(
+        "--store", metavar="PATH", help="SQLite file, or a folder of model files (read-only)"
+    )
+    where.add_argument(
+        "--kind",
+        choices=["sqlite", "yaml"],
+        help="store kind (default: yaml for an existing folder, else sqlite)",
+    )
     where.add_argument("--config", type=Path, help="configuration file (its 'store' section)")
 
     p = sub.add_parser("models", help="the pallet model store: import, list, show, export, delete")
@@ -31,8 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
     i = msub.add_parser("import", parents=[common], help="import model files (all or none)")
     i.add_argument("paths", nargs="+", metavar="PATH", help="model files or folders of them")
-    i.add_argument("--replace", action="store_true",
-                   help="replace stored models that differ (clears their picks and detections)")
+    i.add_argument(
+        "--replace",
+        action="store_true",
+        help="replace stored models that differ (clears their picks and detections)",
+    )
     i.set_defaults(func=cmd_import)
 
     ls = msub.add_parser("list", parents=[common], help="list the stored pallets")
@@ -46,8 +53,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
     e = msub.add_parser("export", parents=[common], help="write a pallet's model file")
     e.add_argument("pallet_id", metavar="ID")
-    e.add_argument("--current", action="store_true",
-                   help="the model as the pallet stands now (picked parcels removed)")
+    e.add_argument(
+        "--current",
+        action="store_true",
+        help="the model as the pallet stands now (picked parcels removed)",
+    )
     e.add_argument("--json", action="store_true", help="JSON instead of YAML on stdout")
     e.add_argument("--out", type=Path, help="write to this file (.yaml or .json) instead")
     e.set_defaults(func=cmd_export)
@@ -71,8 +81,7 @@ def store_config(args: argparse.Namespace) -> StoreConfig:
     else:
         config = StoreConfig()
     if args.kind is not None and args.kind != config.kind:
-        config = StoreConfig(kind=args.kind, path=config.path,
-                             busy_timeout_s=config.busy_timeout_s)
+        config = StoreConfig(kind=args.kind, path=config.path, busy_timeout_s=config.busy_timeout_s)
     return config
 
 
@@ -88,8 +97,10 @@ def cmd_import(args: argparse.Namespace) -> int:
     finally:
         store.close()
     for r in results:
-        print(f"{r.record.pallet_id}: {r.action} (version {r.record.version}, "
-              f"{len(r.record.nominal)} parcels)")
+        print(
+            f"{r.record.pallet_id}: {r.action} (version {r.record.version}, "
+            f"{len(r.record.nominal)} parcels)"
+        )
     return 0
 
 
@@ -101,9 +112,18 @@ def cmd_list(args: argparse.Namespace) -> int:
         store.close()
     if args.json:
         for e in entries:
-            print(json.dumps({"pallet_id": e.pallet_id, "version": e.version,
-                              "parcels": e.parcels, "picked": e.picked,
-                              "updated_at": e.updated_at.isoformat(), "problem": e.problem}))
+            print(
+                json.dumps(
+                    {
+                        "pallet_id": e.pallet_id,
+                        "version": e.version,
+                        "parcels": e.parcels,
+                        "picked": e.picked,
+                        "updated_at": e.updated_at.isoformat(),
+                        "problem": e.problem,
+                    }
+                )
+            )
         return 0
     if not entries:
         print(f"{store.location}: no models stored", file=sys.stderr)
@@ -114,8 +134,10 @@ def cmd_list(args: argparse.Namespace) -> int:
         if e.problem:
             print(f"{e.pallet_id:<{width}}  UNREADABLE: {e.problem}")
             continue
-        print(f"{e.pallet_id:<{width}}  {e.version:7d}  {e.parcels:7d}  {e.picked:6d}  "
-              f"{e.updated_at:%Y-%m-%d %H:%M:%S}Z")
+        print(
+            f"{e.pallet_id:<{width}}  {e.version:7d}  {e.parcels:7d}  {e.picked:6d}  "
+            f"{e.updated_at:%Y-%m-%d %H:%M:%S}Z"
+        )
     return 0
 
 
@@ -140,8 +162,11 @@ def describe(record: PalletRecord) -> list[str]:
     """A few lines for a technician: state, then one line per parcel."""
     picked_at = {p.parcel_id: p.at for p in record.picks}
     corrected = record.corrected
-    state = "EMPTY (every parcel picked)" if record.empty else (
-        f"{len(record.remaining)} of {len(record.nominal)} parcels on the pallet")
+    state = (
+        "EMPTY (every parcel picked)"
+        if record.empty
+        else (f"{len(record.remaining)} of {len(record.nominal)} parcels on the pallet")
+    )
     lines = [
         f"pallet {record.pallet_id}  version {record.version}",
         f"  imported {record.created_at:%Y-%m-%d %H:%M:%S}Z, "
@@ -149,10 +174,13 @@ def describe(record: PalletRecord) -> list[str]:
         f"  {state}",
     ]
     if record.detection is not None and record.detected_at is not None:
-        lines.append(f"  latest detection {record.detected_at:%Y-%m-%d %H:%M:%S}Z: "
-                     f"{record.detection.verdict.value}")
-    lines.append("  parcel    state        size_mm             center_mm        "
-                 "detected x/y/z_mm, yaw_deg")
+        lines.append(
+            f"  latest detection {record.detected_at:%Y-%m-%d %H:%M:%S}Z: "
+            f"{record.detection.verdict.value}"
+        )
+    lines.append(
+        "  parcel    state        size_mm             center_mm        detected x/y/z_mm, yaw_deg"
+    )
     for p in record.nominal.parcels:
         size = "x".join(f"{v:g}" for v in p.size_mm)
         center = ", ".join(f"{v:g}" for v in p.center_mm)
@@ -161,8 +189,11 @@ def describe(record: PalletRecord) -> list[str]:
         else:
             status = "on pallet"
             d = corrected.get(p.id)
-            seen = (f"{d.x_mm:.1f} {d.y_mm:.1f} {d.z_mm:.1f}, {d.yaw_deg:.2f}"
-                    if d is not None and d.present else "")
+            seen = (
+                f"{d.x_mm:.1f} {d.y_mm:.1f} {d.z_mm:.1f}, {d.yaw_deg:.2f}"
+                if d is not None and d.present
+                else ""
+            )
         lines.append(f"  {p.id:<8}  {status:<11}  {size:<18}  {center:<15}  {seen}")
     return lines
 

@@ -22,47 +22,81 @@ LINE_OPTIONS = ("terminator", "prefix", "suffix", "trigger", "no_tag", "confirma
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("rfid-read", help="read one RFID tag and print its ID",
-                       description="Read one tag; print its ID. Exit 1 when no tag is in "
-                                   "the field, 2 on a fault (several tags, bad ID, no answer).")
+    p = sub.add_parser(
+        "rfid-read",
+        help="read one RFID tag and print its ID",
+        description="Read one tag; print its ID. Exit 1 when no tag is in "
+        "the field, 2 on a fault (several tags, bad ID, no answer).",
+    )
     p.add_argument("--port", help="pyserial URL: /dev/ttyUSB0, socket://host:port, a pty path")
     p.add_argument("--protocol", choices=PROTOCOLS)
     p.add_argument("--timeout", type=float, metavar="S", help="longest wait for the read")
-    p.add_argument("--config", type=Path, help="configuration file (its 'rfid' section); "
-                                               "options given here override it")
+    p.add_argument(
+        "--config",
+        type=Path,
+        help="configuration file (its 'rfid' section); options given here override it",
+    )
     p.add_argument("--baud", type=int, help="baud rate (default per protocol)")
     p.add_argument("--parity", choices=["N", "E", "O"], help="parity (default per protocol)")
     p.add_argument("--address", type=int, help="reader bus address")
     p.add_argument("--id-pattern", help="regular expression a pallet tag must match")
     p.add_argument("--id-encoding", choices=["hex", "ascii"])
     _line_arguments(p, reading=True)
-    p.add_argument("--watch", action="store_true",
-                   help="keep reading; print each new tag (repeats within the de-duplication "
-                        "window suppressed) until interrupted")
+    p.add_argument(
+        "--watch",
+        action="store_true",
+        help="keep reading; print each new tag (repeats within the de-duplication "
+        "window suppressed) until interrupted",
+    )
     p.set_defaults(func=cmd_rfid_read)
 
-    e = sub.add_parser("rfid-emulator", help="emulate an RFID reader on a pty or TCP socket",
-                       description="Serve an emulated reader; print the URL to connect to on "
-                                   "the first line of stdout, then run until interrupted.")
+    e = sub.add_parser(
+        "rfid-emulator",
+        help="emulate an RFID reader on a pty or TCP socket",
+        description="Serve an emulated reader; print the URL to connect to on "
+        "the first line of stdout, then run until interrupted.",
+    )
     e.add_argument("--protocol", required=True, choices=PROTOCOLS)
-    e.add_argument("--listen", metavar="HOST:PORT", type=_host_port,
-                   help="serve on a TCP socket (socket://HOST:PORT) instead of a pty")
+    e.add_argument(
+        "--listen",
+        metavar="HOST:PORT",
+        type=_host_port,
+        help="serve on a TCP socket (socket://HOST:PORT) instead of a pty",
+    )
     e.add_argument("--tag", action="append", default=[], help="a tag in the field (repeatable)")
-    e.add_argument("--tags-file", type=Path,
-                   help="file with the tags in the field, one per line, re-read on every "
-                        "request (a test rig edits it)")
-    e.add_argument("--fault", action="append", default=[], choices=FAULT_NAMES,
-                   help="inject a fault (repeatable)")
-    e.add_argument("--split-gap-ms", type=float, default=20.0,
-                   help="gap between pieces for --fault split (default 20)")
-    e.add_argument("--error-status", type=_byte,
-                   help="answer inventories with this error status, e.g. 0xFA")
+    e.add_argument(
+        "--tags-file",
+        type=Path,
+        help="file with the tags in the field, one per line, re-read on every "
+        "request (a test rig edits it)",
+    )
+    e.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        choices=FAULT_NAMES,
+        help="inject a fault (repeatable)",
+    )
+    e.add_argument(
+        "--split-gap-ms",
+        type=float,
+        default=20.0,
+        help="gap between pieces for --fault split (default 20)",
+    )
+    e.add_argument(
+        "--error-status", type=_byte, help="answer inventories with this error status, e.g. 0xFA"
+    )
     e.add_argument("--address", type=int, default=0, help="the emulated reader's address")
-    e.add_argument("--reader-type", type=_byte, default=0x09,
-                   help="chafon: reader type in the reader-info answer (0x09 UHFReader18)")
+    e.add_argument(
+        "--reader-type",
+        type=_byte,
+        default=0x09,
+        help="chafon: reader type in the reader-info answer (0x09 UHFReader18)",
+    )
     e.add_argument("--hf", action="store_true", help="feig: report ISO 15693 (HF) records")
-    e.add_argument("--period-s", type=float, default=0.1,
-                   help="line scan mode: seconds between pushed lines")
+    e.add_argument(
+        "--period-s", type=float, default=0.1, help="line scan mode: seconds between pushed lines"
+    )
     _line_arguments(e, reading=False)
     e.set_defaults(func=cmd_rfid_emulator)
 
@@ -102,9 +136,16 @@ def rfid_config(args: argparse.Namespace) -> RfidConfig:
             raise ConfigError(f"{args.config}: must be a mapping of sections")
         data = dict(loaded.get("rfid") or {})
         source = str(args.config)
-    overrides = {"port": args.port, "protocol": args.protocol, "timeout_s": args.timeout,
-                 "baudrate": args.baud, "parity": args.parity, "address": args.address,
-                 "id_pattern": args.id_pattern, "id_encoding": args.id_encoding}
+    overrides = {
+        "port": args.port,
+        "protocol": args.protocol,
+        "timeout_s": args.timeout,
+        "baudrate": args.baud,
+        "parity": args.parity,
+        "address": args.address,
+        "id_pattern": args.id_pattern,
+        "id_encoding": args.id_encoding,
+    }
     data.update({k: v for k, v in overrides.items() if v is not None})
     line = dict(data.get("line") or {})
     line.update({k: getattr(args, k) for k in LINE_OPTIONS if getattr(args, k) is not None})
@@ -126,8 +167,10 @@ def cmd_rfid_read(args: argparse.Namespace) -> int:
     finally:
         reader.close()
     if result.tag_id is None:
-        print(f"edge rfid-read: no tag in the field of the {config.protocol} reader at "
-              f"{config.port}", file=sys.stderr)
+        print(
+            f"edge rfid-read: no tag in the field of the {config.protocol} reader at {config.port}",
+            file=sys.stderr,
+        )
         return EXIT_NO_TAG
     print(result.tag_id)
     return 0
@@ -150,10 +193,13 @@ def _watch(reader: Any, config: RfidConfig) -> int:
 def cmd_rfid_emulator(args: argparse.Namespace) -> int:
     tags = TagFile(args.tags_file) if args.tags_file is not None else TagField(*args.tag)
     faults = Faults(
-        garbage="garbage" in args.fault, bad_crc="bad_crc" in args.fault,
+        garbage="garbage" in args.fault,
+        bad_crc="bad_crc" in args.fault,
         split_gap_s=args.split_gap_ms / 1000.0 if "split" in args.fault else 0.0,
-        silent="silent" in args.fault, two_tags="two_tags" in args.fault,
-        repeat="repeat" in args.fault, error_status=args.error_status,
+        silent="silent" in args.fault,
+        two_tags="two_tags" in args.fault,
+        repeat="repeat" in args.fault,
+        error_status=args.error_status,
     )
     options: dict[str, Any] = {"faults": faults, "address": args.address}
     try:
@@ -165,10 +211,14 @@ def cmd_rfid_emulator(args: argparse.Namespace) -> int:
             del options["address"]
             options.update(
                 terminator=unescape(args.terminator or r"\r\n"),
-                line_format=LineFormat(prefix=unescape(args.prefix or ""),
-                                       suffix=unescape(args.suffix or ""),
-                                       no_tag=unescape(args.no_tag or "")),
-                trigger=unescape(args.trigger or ""), period_s=args.period_s)
+                line_format=LineFormat(
+                    prefix=unescape(args.prefix or ""),
+                    suffix=unescape(args.suffix or ""),
+                    no_tag=unescape(args.no_tag or ""),
+                ),
+                trigger=unescape(args.trigger or ""),
+                period_s=args.period_s,
+            )
     except ValueError as err:
         raise ConfigError(f"<command line>: {err}") from err
     device = make_device(args.protocol, tags, **options)

@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from edge.detection.params import FineParams
 from edge.detection.preprocess import GroundCloud
 from edge.detection.support import ModelGeometry
-from edge.geometry import FloatArray, rect_penetration, segments_hit_rect
+from edge.geometry import FloatArray, points_in_rects, rect_penetration, segments_hit_rect
 
 # Rays must cross an occluding box by this much to count as blocked (mm).
 OCCLUSION_SHRINK_MM = 2.0
@@ -192,6 +192,7 @@ def fine_fit(
     can_collide[np.arange(len(idx)), idx] = False
     others = np.flatnonzero(can_collide.any(axis=0))  # only these can block a move
     can_collide = can_collide[:, others]
+    neighbours = [others[row] for row in can_collide]
 
     tau, rho = params.tau_mm, np.radians(params.rho_deg)
     max_turn = np.radians(params.max_turn_deg)
@@ -210,7 +211,16 @@ def fine_fit(
                 + 1.0
             )
             px, py, perr, mask = _gather(
-                pts, bands, centers[idx], yaws[idx], half, bound, geom.tops[idx]
+                pts,
+                bands,
+                idx,
+                centers,
+                yaws,
+                geom.half,
+                bound,
+                geom.tops,
+                neighbours,
+                params.contact_tolerance_mm,
             )
         # Candidates: stay, x ± tau, y ± tau (ground axes), yaw ± rho about the own centre.
         steps = np.array(
@@ -259,7 +269,10 @@ def fine_fit(
             2 * geom.half[others][None, None],
             yaws[others][None, None],
         )  # (R, 7, blockers)
-        collides = ((depth > params.contact_tolerance_mm) & can_collide[:, None, :]).any(axis=2)
+        # A move may not push deeper into a neighbour than the tolerance, or than the face
+        # already is (so a face that starts overlapping can still move out).
+        limit = np.maximum(depth[:, :1, :], params.contact_tolerance_mm)
+        collides = ((depth > limit) & can_collide[:, None, :]).any(axis=2)
         allowed &= ~collides
         allowed[:, 0] = True
 
@@ -324,26 +337,42 @@ def _candidate_support(
 def _gather(
     pts: FloatArray,
     bands: list[NDArray[np.intp]],
+    idx: NDArray[np.intp],
     centers: FloatArray,
     yaws: FloatArray,
     half: FloatArray,
     bound: float,
     tops: FloatArray,
+    neighbours: list[NDArray[np.intp]],
+    shrink: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
-    """Band points within ``bound`` of each face's outline, padded into (R, M) arrays + mask."""
+    """The points each active face is scored on, padded into (R, M) arrays with a mask.
+
+    Band points within ``bound`` of the face's outline (the others keep their
+    status for the next iterations), less the points that lie well inside a
+    neighbour's face (shrunk by ``shrink``): those belong to the neighbour,
+    and counting them would let a face sit on the neighbour's points.
+    """
     lists = []
-    for k, band in enumerate(bands):
-        local = _local(pts[band, :2], centers[k], yaws[k])
-        gap = np.abs(local) - half[k]
+    for k, (i, band) in enumerate(zip(idx, bands, strict=True)):
+        local = _local(pts[band, :2], centers[i], yaws[i])
+        gap = np.abs(local) - half[i]
         edge = np.abs(gap.max(axis=1))  # distance to the outline (a lower bound outside)
-        lists.append(band[edge <= bound])
+        keep = edge <= bound
+        near = neighbours[k]
+        if near.size:
+            taken = points_in_rects(
+                pts[band, :2], centers[near], 2 * half[near], yaws[near], margin=-shrink
+            ).any(axis=0)
+            keep &= ~taken
+        lists.append(band[keep])
     width = max(1, max(len(p) for p in lists))
     sel = np.zeros((len(bands), width), dtype=int)
     mask = np.zeros((len(bands), width), dtype=bool)
     for k, p in enumerate(lists):
         sel[k, : len(p)] = p
         mask[k, : len(p)] = True
-    return pts[sel, 0], pts[sel, 1], np.abs(pts[sel, 2] - tops[:, None]), mask
+    return pts[sel, 0], pts[sel, 1], np.abs(pts[sel, 2] - tops[idx][:, None]), mask
 
 
 def _select_rows(
@@ -367,7 +396,20 @@ def _undo_collisions(
     geom: ModelGeometry,
     params: FineParams,
 ) -> None:
-    """Parcels that moved in the same iteration into each other go back (in place)."""
+    """Parcels that moved in the same iteration into each other go back (in place).
+
+    As for single moves, a pair may not end up deeper in each other than the
+    tolerance or than they were before.
+    """
+    before = rect_penetration(
+        old_c[idx][:, None],
+        2 * geom.half[idx][:, None],
+        old_y[idx][:, None],
+        old_c[others][None],
+        2 * geom.half[others][None],
+        old_y[others][None],
+    )
+    limit = np.maximum(before, params.contact_tolerance_mm)
     for _ in range(len(idx)):
         depth = rect_penetration(
             new_c[idx][:, None],
@@ -377,7 +419,7 @@ def _undo_collisions(
             2 * geom.half[others][None],
             new_y[others][None],
         )
-        clash = (depth > params.contact_tolerance_mm) & can_collide
+        clash = (depth > limit) & can_collide
         culprits = clash.any(axis=1) & moved
         if not culprits.any():
             return

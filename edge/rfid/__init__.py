@@ -25,19 +25,36 @@ from edge.rfid.readers import ChafonReader, FeigReader, LineReader
 from edge.rfid.tags import Deduplicator, IdPolicy, TagRead, TagReader, watch
 
 __all__ = [
-    "BACKENDS", "PROTOCOLS", "ChafonReader", "Deduplicator", "FeigReader", "IdPolicy",
-    "LineModeConfig", "LineReader", "RfidConfig", "TagRead", "TagReader", "open_reader", "watch",
+    "BACKENDS",
+    "PROTOCOLS",
+    "ChafonReader",
+    "Deduplicator",
+    "FeigReader",
+    "IdPolicy",
+    "LineModeConfig",
+    "LineReader",
+    "RfidConfig",
+    "TagRead",
+    "TagReader",
+    "open_reader",
+    "watch",
 ]
 
 
 def _chafon(link: SerialLink, config: RfidConfig, policy: IdPolicy) -> TagReader:
-    return ChafonReader(link, address=config.serial_settings[2], policy=policy,
-                        timeout_s=config.timeout_s, connect_timeout_s=config.connect_timeout_s)
+    return ChafonReader(
+        link,
+        address=config.serial_settings[2],
+        policy=policy,
+        timeout_s=config.timeout_s,
+        connect_timeout_s=config.connect_timeout_s,
+    )
 
 
 def _feig(link: SerialLink, config: RfidConfig, policy: IdPolicy) -> TagReader:
-    return FeigReader(link, address=config.serial_settings[2], policy=policy,
-                      timeout_s=config.timeout_s)
+    return FeigReader(
+        link, address=config.serial_settings[2], policy=policy, timeout_s=config.timeout_s
+    )
 
 
 def _line(link: SerialLink, config: RfidConfig, policy: IdPolicy) -> TagReader:
@@ -45,8 +62,12 @@ def _line(link: SerialLink, config: RfidConfig, policy: IdPolicy) -> TagReader:
     return LineReader(
         link,
         terminator=unescape(line.terminator),
-        line_format=LineFormat(unescape(line.prefix), unescape(line.suffix),
-                               unescape(line.no_tag), unescape(line.error_prefix)),
+        line_format=LineFormat(
+            unescape(line.prefix),
+            unescape(line.suffix),
+            unescape(line.no_tag),
+            unescape(line.error_prefix),
+        ),
         trigger=unescape(line.trigger),
         policy=policy,
         timeout_s=config.timeout_s,
@@ -76,8 +97,13 @@ def open_reader(config: RfidConfig) -> TagReader:
     if factory is None:
         raise RfidInitError(f"unknown RFID protocol {config.protocol!r}; known: {PROTOCOLS}")
     baud, parity, _ = config.serial_settings
-    link = SerialLink.open(config.port, baudrate=baud, parity=parity,
-                           bytesize=config.bytesize, stopbits=config.stopbits)
+    link = SerialLink.open(
+        config.port,
+        baudrate=baud,
+        parity=parity,
+        bytesize=config.bytesize,
+        stopbits=config.stopbits,
+    )
     policy = IdPolicy(config.id_pattern, config.id_encoding)
     try:
         return factory(link, config, policy)

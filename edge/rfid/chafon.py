@@ -111,13 +111,17 @@ def encode_command(command: int, data: bytes = b"", address: int = 0) -> bytes:
 
 def encode_response(response: Response) -> bytes:
     """A complete response frame, CRC included (the emulator's side)."""
-    for value, what in ((response.address, "address"), (response.command, "command"),
-                        (response.status, "status")):
+    for value, what in (
+        (response.address, "address"),
+        (response.command, "command"),
+        (response.status, "status"),
+    ):
         _check_byte(value, what)
     if len(response.data) > 0xFF - MIN_RESPONSE_LEN:
         raise ValueError(f"response data too long: {len(response.data)} bytes")
-    header = bytes([len(response.data) + MIN_RESPONSE_LEN, response.address,
-                    response.command, response.status])
+    header = bytes(
+        [len(response.data) + MIN_RESPONSE_LEN, response.address, response.command, response.status]
+    )
     return with_crc(header + response.data)
 
 
@@ -183,20 +187,32 @@ def parse_inventory(data: bytes) -> tuple[bytes, ...]:
             raise RfidError(f"chafon: inventory answer ends before tag {k + 1} of {count}")
         n = data[pos]
         if n == 0 or pos + 1 + n > len(data):
-            raise RfidError(f"chafon: inventory answer: tag {k + 1} claims {n} bytes, "
-                            f"{len(data) - pos - 1} left")
-        epcs.append(bytes(data[pos + 1:pos + 1 + n]))
+            raise RfidError(
+                f"chafon: inventory answer: tag {k + 1} claims {n} bytes, "
+                f"{len(data) - pos - 1} left"
+            )
+        epcs.append(bytes(data[pos + 1 : pos + 1 + n]))
         pos += 1 + n
     if pos != len(data):
-        raise RfidError(f"chafon: inventory answer has {len(data) - pos} bytes after "
-                        f"its {count} tag(s)")
+        raise RfidError(
+            f"chafon: inventory answer has {len(data) - pos} bytes after its {count} tag(s)"
+        )
     return tuple(epcs)
 
 
 def encode_reader_info(info: ReaderInfo) -> bytes:
     """Reader-information response data (the emulator's side)."""
-    return bytes([*info.version, info.reader_type, info.protocols, info.max_frequency,
-                  info.min_frequency, info.power, info.scan_time])
+    return bytes(
+        [
+            *info.version,
+            info.reader_type,
+            info.protocols,
+            info.max_frequency,
+            info.min_frequency,
+            info.power,
+            info.scan_time,
+        ]
+    )
 
 
 def parse_reader_info(data: bytes) -> ReaderInfo:

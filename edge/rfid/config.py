@@ -87,8 +87,9 @@ class RfidConfig:
         try:
             re.compile(self.id_pattern)
         except re.error as err:
-            raise ValueError(f"id_pattern {self.id_pattern!r} is not a regular expression: "
-                             f"{err}") from err
+            raise ValueError(
+                f"id_pattern {self.id_pattern!r} is not a regular expression: {err}"
+            ) from err
 
     @property
     def serial_settings(self) -> tuple[int, Literal["N", "E", "O"], int]:

@@ -172,9 +172,15 @@ class _Device:
 class ChafonDevice(_Device):
     """A UHFReader18: inventory (multi-frame beyond ``tags_per_frame``) and reader info."""
 
-    def __init__(self, tags: TagSource, *, address: int = 0,
-                 reader_type: int = chafon.TYPE_UHFREADER18, tags_per_frame: int = 2,
-                 faults: Faults | None = None) -> None:
+    def __init__(
+        self,
+        tags: TagSource,
+        *,
+        address: int = 0,
+        reader_type: int = chafon.TYPE_UHFREADER18,
+        tags_per_frame: int = 2,
+        faults: Faults | None = None,
+    ) -> None:
         super().__init__(tags, faults)
         self.address = address
         self.reader_type = reader_type
@@ -205,10 +211,12 @@ class ChafonDevice(_Device):
         if not epcs:
             return [self._response(cmd.command, chafon.STATUS_NO_TAG)]
         n = self.tags_per_frame
-        chunks = [epcs[i:i + n] for i in range(0, len(epcs), n)]
+        chunks = [epcs[i : i + n] for i in range(0, len(epcs), n)]
         statuses = [chafon.STATUS_MORE_FRAMES] * (len(chunks) - 1) + [chafon.STATUS_DONE]
-        return [self._response(cmd.command, status, chafon.encode_inventory(chunk))
-                for status, chunk in zip(statuses, chunks, strict=True)]
+        return [
+            self._response(cmd.command, status, chafon.encode_inventory(chunk))
+            for status, chunk in zip(statuses, chunks, strict=True)
+        ]
 
 
 class FeigDevice(_Device):
@@ -218,8 +226,15 @@ class FeigDevice(_Device):
     Gen 2 records.
     """
 
-    def __init__(self, tags: TagSource, *, address: int = 0, hf: bool = False,
-                 tags_per_frame: int = 2, faults: Faults | None = None) -> None:
+    def __init__(
+        self,
+        tags: TagSource,
+        *,
+        address: int = 0,
+        hf: bool = False,
+        tags_per_frame: int = 2,
+        faults: Faults | None = None,
+    ) -> None:
         super().__init__(tags, faults)
         self.address = address
         self.hf = hf
@@ -255,8 +270,10 @@ class FeigDevice(_Device):
             self._waiting = [self._record(t) for t in self.field()]
         if not self._waiting:
             return self._response(request.command, feig.STATUS_NO_TRANSPONDER)
-        batch, self._waiting = (self._waiting[:self.tags_per_frame],
-                                self._waiting[self.tags_per_frame:])
+        batch, self._waiting = (
+            self._waiting[: self.tags_per_frame],
+            self._waiting[self.tags_per_frame :],
+        )
         status = feig.STATUS_MORE_DATA if self._waiting else feig.STATUS_OK
         return self._response(request.command, status, feig.encode_inventory(batch))
 
@@ -264,9 +281,16 @@ class FeigDevice(_Device):
 class LineDevice(_Device):
     """An ASCII reader: scan mode (pushes every ``period_s``) or answers a trigger."""
 
-    def __init__(self, tags: TagSource, *, terminator: bytes = b"\r\n",
-                 line_format: LineFormat | None = None, trigger: bytes = b"",
-                 period_s: float = 0.05, faults: Faults | None = None) -> None:
+    def __init__(
+        self,
+        tags: TagSource,
+        *,
+        terminator: bytes = b"\r\n",
+        line_format: LineFormat | None = None,
+        trigger: bytes = b"",
+        period_s: float = 0.05,
+        faults: Faults | None = None,
+    ) -> None:
         super().__init__(tags, faults)
         self.terminator = terminator
         self.line_format = line_format or LineFormat()
@@ -288,7 +312,7 @@ class LineDevice(_Device):
         self._received.extend(data)
         out: list[bytes] = []
         while (at := self._received.find(self.trigger)) >= 0:
-            del self._received[:at + len(self.trigger)]
+            del self._received[: at + len(self.trigger)]
             if self.faults.error_status is not None:
                 out.extend(self._error_line())
                 continue
@@ -297,7 +321,7 @@ class LineDevice(_Device):
                 out.extend(self._lines(tags))
             elif self.line_format.no_tag:
                 out.append(self.line_format.no_tag + self.terminator)
-        del self._received[:-len(self.trigger) or None]
+        del self._received[: -len(self.trigger) or None]
         return out
 
     def tick(self, now: float) -> list[bytes]:
@@ -335,8 +359,15 @@ class EmulatorServer:
         Seed of the garbage and split-size generator.
     """
 
-    def __init__(self, device: EmulatedDevice, *, transport: Literal["pty", "socket"] = "pty",
-                 host: str = "127.0.0.1", port: int = 0, seed: int = 0) -> None:
+    def __init__(
+        self,
+        device: EmulatedDevice,
+        *,
+        transport: Literal["pty", "socket"] = "pty",
+        host: str = "127.0.0.1",
+        port: int = 0,
+        seed: int = 0,
+    ) -> None:
         self.device = device
         self._rng = random.Random(seed)
         self._stop = threading.Event()
@@ -368,8 +399,9 @@ class EmulatorServer:
 
     def start(self) -> EmulatorServer:
         if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name=f"rfid-emulator {self.url}",
-                                            daemon=True)
+            self._thread = threading.Thread(
+                target=self._run, name=f"rfid-emulator {self.url}", daemon=True
+            )
             self._thread.start()
         return self
 
@@ -396,7 +428,9 @@ class EmulatorServer:
         return self.start()
 
     def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None,
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
         self.close()
@@ -457,7 +491,7 @@ class EmulatorServer:
         pos = 0
         while pos < len(chunk) and not self._stop.is_set():
             n = self._rng.randint(1, 4)
-            self._write(chunk[pos:pos + n])
+            self._write(chunk[pos : pos + n])
             pos += n
             self._stop.wait(faults.split_gap_s)
 
@@ -474,7 +508,9 @@ class EmulatorServer:
 def make_device(protocol: str, tags: TagSource, **options: object) -> EmulatedDevice:
     """The device for a protocol name (``chafon``, ``feig``, ``line``)."""
     kinds: dict[str, Callable[..., EmulatedDevice]] = {
-        "chafon": ChafonDevice, "feig": FeigDevice, "line": LineDevice,
+        "chafon": ChafonDevice,
+        "feig": FeigDevice,
+        "line": LineDevice,
     }
     if protocol not in kinds:
         raise ValueError(f"unknown protocol {protocol!r}; known: {sorted(kinds)}")

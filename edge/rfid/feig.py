@@ -119,7 +119,7 @@ def _split(frame: bytes, minimum: int) -> tuple[int, int, bytes]:
         claimed = frame[0] if frame else -1
     if len(frame) < minimum or claimed != len(frame):
         raise RfidError(f"feig: malformed frame {frame.hex(' ')}")
-    return frame[header], frame[header + 1], bytes(frame[header + 2:-2])
+    return frame[header], frame[header + 1], bytes(frame[header + 2 : -2])
 
 
 def decode_request(frame: bytes) -> Request:
@@ -141,7 +141,7 @@ def _length(minimum: int) -> FrameLength:
         if buf[i] == STX:
             if i + 3 > len(buf):
                 return NEED_MORE
-            total = int.from_bytes(buf[i + 1:i + 3], "big")
+            total = int.from_bytes(buf[i + 1 : i + 3], "big")
             return total if total >= minimum + ADVANCED_EXTRA else NOT_A_FRAME
         return buf[i] if buf[i] >= minimum else NOT_A_FRAME
 
@@ -205,19 +205,22 @@ def parse_inventory(data: bytes) -> tuple[Transponder, ...]:
         else:
             n, start = HF_UID_LEN, pos + 2
         if start + n > len(data):
-            raise RfidError(f"feig: record {k + 1} claims {n} ID bytes, "
-                            f"{len(data) - start} left")
-        records.append(Transponder(tr_type, bytes(data[start:start + n]), info))
+            raise RfidError(f"feig: record {k + 1} claims {n} ID bytes, {len(data) - start} left")
+        records.append(Transponder(tr_type, bytes(data[start : start + n]), info))
         pos = start + n
     if pos != len(data):
-        raise RfidError(f"feig: inventory answer has {len(data) - pos} bytes after "
-                        f"its {count} record(s)")
+        raise RfidError(
+            f"feig: inventory answer has {len(data) - pos} bytes after its {count} record(s)"
+        )
     return tuple(records)
 
 
 def status_text(status: int) -> str:
     """A person's words for a response status."""
-    known = {STATUS_OK: "ok", STATUS_NO_TRANSPONDER: "no transponder",
-             STATUS_MORE_DATA: "more data"}
+    known = {
+        STATUS_OK: "ok",
+        STATUS_NO_TRANSPONDER: "no transponder",
+        STATUS_MORE_DATA: "more data",
+    }
     text = known.get(status) or ERROR_STATUSES.get(status) or "unknown status"
     return f"0x{status:02X} ({text})"

@@ -94,9 +94,9 @@ class FrameScanner:
         while (found := self._find()) is not None:
             start, length = found
             self.discarded += start
-            frames.append(bytes(self._buf[start:start + length]))
-            del self._buf[:start + length]
-            del self._dead[:start + length]
+            frames.append(bytes(self._buf[start : start + length]))
+            del self._buf[: start + length]
+            del self._dead[: start + length]
         overflow = len(self._buf) - self._max_buffer
         if overflow > 0:
             self.discarded += overflow
@@ -115,7 +115,7 @@ class FrameScanner:
                 continue
             if length == NEED_MORE or i + length > len(buf):
                 continue
-            if crc_ok(buf[i:i + length]):
+            if crc_ok(buf[i : i + length]):
                 return i, length
             self._dead[i] = True
             self.rejected += 1
@@ -126,8 +126,10 @@ class FrameScanner:
         if not self._buf and not self.discarded:
             return "no bytes received"
         if self.rejected:
-            return (f"{self.rejected} frame(s) failed the CRC check "
-                    f"({self.discarded + self.pending} bytes unusable)")
+            return (
+                f"{self.rejected} frame(s) failed the CRC check "
+                f"({self.discarded + self.pending} bytes unusable)"
+            )
         head = self._frame_length(self._buf, 0) if self._buf else NOT_A_FRAME
         if head > 0:
             return f"incomplete frame: {len(self._buf)} of {head} bytes"

@@ -68,7 +68,7 @@ class LineDecoder:
         lines: list[bytes] = []
         while (end := self._buf.find(self.terminator)) >= 0:
             line = bytes(self._buf[:end])
-            del self._buf[:end + len(self.terminator)]
+            del self._buf[: end + len(self.terminator)]
             if not self._synced:
                 self._synced = True
                 self.discarded += len(line) + len(self.terminator)
@@ -111,11 +111,11 @@ class LineFormat:
         if self.prefix:
             if not body.startswith(self.prefix):
                 return LineKind.NOISE, _text(stripped)
-            body = body[len(self.prefix):]
+            body = body[len(self.prefix) :]
         if self.suffix:
             if not body.endswith(self.suffix):
                 return LineKind.NOISE, _text(stripped)
-            body = body[:-len(self.suffix)]
+            body = body[: -len(self.suffix)]
         body = body.strip()
         if not body or not all(0x21 <= b <= 0x7E for b in body):
             return LineKind.NOISE, _text(stripped)

@@ -19,8 +19,10 @@ import serial
 try:
     from termios import error as TermiosError
 except ImportError:  # not a POSIX system
+
     class TermiosError(Exception):  # type: ignore[no-redef]
         pass
+
 
 from edge.errors import RfidError, RfidInitError, RfidTimeoutError
 
@@ -141,7 +143,9 @@ class SerialLink:
         return self
 
     def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None,
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
         self.close()

@@ -44,7 +44,9 @@ class _Closing:
         return self
 
     def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None,
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
         self.close()
@@ -55,8 +57,14 @@ class _FrameReader(_Closing):
 
     protocol = ""
 
-    def __init__(self, link: SerialLink, scanner: FrameScanner, address: int,
-                 policy: IdPolicy | None, timeout_s: float) -> None:
+    def __init__(
+        self,
+        link: SerialLink,
+        scanner: FrameScanner,
+        address: int,
+        policy: IdPolicy | None,
+        timeout_s: float,
+    ) -> None:
         self._link = link
         self._scanner = scanner
         self._frames: deque[bytes] = deque()
@@ -86,15 +94,19 @@ class _FrameReader(_Closing):
         return self._frames.popleft()
 
     def _no_answer(self, command: int, timeout: float) -> RfidError:
-        what = (f"{self.protocol} reader at {self._link.url}: no valid answer to command "
-                f"0x{command:02X} within {timeout:.2f} s: {self._scanner.diagnose()}")
+        what = (
+            f"{self.protocol} reader at {self._link.url}: no valid answer to command "
+            f"0x{command:02X} within {timeout:.2f} s: {self._scanner.diagnose()}"
+        )
         if self._scanner.rejected or (self._scanner.discarded and not self._scanner.pending):
             return RfidError(what + " (check baud rate, parity and wiring)")
         return RfidTimeoutError(what)
 
     def _status_error(self, command: int, status_text: str) -> RfidError:
-        return RfidError(f"{self.protocol} reader at {self._link.url}: command 0x{command:02X} "
-                         f"answered with status {status_text}")
+        return RfidError(
+            f"{self.protocol} reader at {self._link.url}: command 0x{command:02X} "
+            f"answered with status {status_text}"
+        )
 
 
 class ChafonReader(_FrameReader):
@@ -120,9 +132,16 @@ class ChafonReader(_FrameReader):
 
     protocol = "chafon"
 
-    def __init__(self, link: SerialLink, *, address: int = 0, policy: IdPolicy | None = None,
-                 timeout_s: float = DEFAULT_TIMEOUT_S, connect_timeout_s: float = DEFAULT_TIMEOUT_S,
-                 check_info: bool = True) -> None:
+    def __init__(
+        self,
+        link: SerialLink,
+        *,
+        address: int = 0,
+        policy: IdPolicy | None = None,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        connect_timeout_s: float = DEFAULT_TIMEOUT_S,
+        check_info: bool = True,
+    ) -> None:
         super().__init__(link, chafon.response_scanner(), address, policy, timeout_s)
         self.info: chafon.ReaderInfo | None = None
         if check_info:
@@ -142,28 +161,40 @@ class ChafonReader(_FrameReader):
                 "inventory frames differ; this driver speaks UHFReader18 (type 0x09)"
             )
         if info.reader_type != chafon.TYPE_UHFREADER18:
-            logger.warning("%s: reader type %s, not UHFReader18; trying anyway",
-                           self._link.url, info.type_name)
+            logger.warning(
+                "%s: reader type %s, not UHFReader18; trying anyway", self._link.url, info.type_name
+            )
         logger.info("%s: %s firmware %d.%d", self._link.url, info.type_name, *info.version)
         if info.scan_time * 0.1 >= self.timeout_s:
-            logger.warning("%s: the reader's scan time (%.1f s) is not shorter than the read "
-                           "timeout (%.1f s): inventories will time out", self._link.url,
-                           info.scan_time * 0.1, self.timeout_s)
+            logger.warning(
+                "%s: the reader's scan time (%.1f s) is not shorter than the read "
+                "timeout (%.1f s): inventories will time out",
+                self._link.url,
+                info.scan_time * 0.1,
+                self.timeout_s,
+            )
         return info
 
     def _response(self, command: int, deadline: float, timeout: float) -> chafon.Response:
         while (frame := self._next_frame(deadline)) is not None:
             response = chafon.decode_response(frame)
             if self.address != chafon.BROADCAST and response.address != self.address:
-                logger.warning("%s: answer from address %d ignored (expected %d)",
-                               self._link.url, response.address, self.address)
+                logger.warning(
+                    "%s: answer from address %d ignored (expected %d)",
+                    self._link.url,
+                    response.address,
+                    self.address,
+                )
                 continue
             if response.command == 0:
-                raise RfidError(f"chafon reader at {self._link.url} did not understand command "
-                                f"0x{command:02X} (status {chafon.status_text(response.status)})")
+                raise RfidError(
+                    f"chafon reader at {self._link.url} did not understand command "
+                    f"0x{command:02X} (status {chafon.status_text(response.status)})"
+                )
             if response.command != command:
-                logger.warning("%s: stale answer to command 0x%02X ignored",
-                               self._link.url, response.command)
+                logger.warning(
+                    "%s: stale answer to command 0x%02X ignored", self._link.url, response.command
+                )
                 continue
             return response
         raise self._no_answer(command, timeout)
@@ -192,8 +223,11 @@ class ChafonReader(_FrameReader):
                     f"chafon reader at {self._link.url}: reader buffer full: more tags in "
                     "the field than it can hold"
                 )
-            if status not in (chafon.STATUS_DONE, chafon.STATUS_SCAN_TIME_OVER,
-                              chafon.STATUS_MORE_FRAMES):
+            if status not in (
+                chafon.STATUS_DONE,
+                chafon.STATUS_SCAN_TIME_OVER,
+                chafon.STATUS_MORE_FRAMES,
+            ):
                 raise self._status_error(chafon.CMD_INVENTORY, chafon.status_text(status))
             epcs.extend(chafon.parse_inventory(response.data))
             if status != chafon.STATUS_MORE_FRAMES:
@@ -216,20 +250,31 @@ class FeigReader(_FrameReader):
 
     protocol = "feig"
 
-    def __init__(self, link: SerialLink, *, address: int = feig.BROADCAST,
-                 policy: IdPolicy | None = None, timeout_s: float = DEFAULT_TIMEOUT_S) -> None:
+    def __init__(
+        self,
+        link: SerialLink,
+        *,
+        address: int = feig.BROADCAST,
+        policy: IdPolicy | None = None,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+    ) -> None:
         super().__init__(link, feig.response_scanner(), address, policy, timeout_s)
 
     def _response(self, deadline: float, timeout: float) -> feig.Response:
         while (frame := self._next_frame(deadline)) is not None:
             response = feig.decode_response(frame)
             if self.address != feig.BROADCAST and response.address != self.address:
-                logger.warning("%s: answer from address %d ignored (expected %d)",
-                               self._link.url, response.address, self.address)
+                logger.warning(
+                    "%s: answer from address %d ignored (expected %d)",
+                    self._link.url,
+                    response.address,
+                    self.address,
+                )
                 continue
             if response.command != feig.CMD_ISO_HOST:
-                logger.warning("%s: stale answer to command 0x%02X ignored",
-                               self._link.url, response.command)
+                logger.warning(
+                    "%s: stale answer to command 0x%02X ignored", self._link.url, response.command
+                )
                 continue
             return response
         raise self._no_answer(feig.CMD_ISO_HOST, timeout)
@@ -250,8 +295,9 @@ class FeigReader(_FrameReader):
             if response.status == feig.STATUS_OK:
                 return tuple(records)
             more = True
-        raise RfidError(f"feig reader at {self._link.url}: still 'more data' after "
-                        f"{MAX_FEIG_ROUNDS} requests")
+        raise RfidError(
+            f"feig reader at {self._link.url}: still 'more data' after {MAX_FEIG_ROUNDS} requests"
+        )
 
     def read(self, timeout: float | None = None) -> TagRead:
         """One inventory → one tag, no tag, or a fault (see :class:`IdPolicy.resolve`)."""
@@ -290,10 +336,18 @@ class LineReader(_Closing):
 
     protocol = "line"
 
-    def __init__(self, link: SerialLink, *, terminator: bytes = b"\r\n",
-                 line_format: LineFormat | None = None, trigger: bytes = b"",
-                 policy: IdPolicy | None = None, timeout_s: float = DEFAULT_TIMEOUT_S,
-                 collect_s: float = 0.2, confirmations: int = 1) -> None:
+    def __init__(
+        self,
+        link: SerialLink,
+        *,
+        terminator: bytes = b"\r\n",
+        line_format: LineFormat | None = None,
+        trigger: bytes = b"",
+        policy: IdPolicy | None = None,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        collect_s: float = 0.2,
+        confirmations: int = 1,
+    ) -> None:
         if confirmations < 1:
             raise ValueError("confirmations must be at least 1")
         self._link = link
@@ -324,8 +378,11 @@ class LineReader(_Closing):
             now = time.monotonic()
             if now >= deadline:
                 break
-            if (first_at is not None and now >= first_at + self.collect_s
-                    and max(counts.values()) >= self.confirmations):
+            if (
+                first_at is not None
+                and now >= first_at + self.collect_s
+                and max(counts.values()) >= self.confirmations
+            ):
                 break
             for line in self._decoder.feed(self._link.read_some(deadline)):
                 kind, text = self.line_format.classify(line)
@@ -341,23 +398,37 @@ class LineReader(_Closing):
                     noise.append(tag or text)
         return self._decide(counts, noise, no_tag, triggered, t)
 
-    def _decide(self, counts: dict[str, int], noise: list[str], no_tag: bool,
-                triggered: bool, timeout: float) -> TagRead:
+    def _decide(
+        self,
+        counts: dict[str, int],
+        noise: list[str],
+        no_tag: bool,
+        triggered: bool,
+        timeout: float,
+    ) -> TagRead:
         where = f"line reader at {self._link.url}"
         if noise:
-            logger.warning("%s: %d line(s) that are no pallet tag: %s", where, len(noise),
-                           ", ".join(repr(n) for n in noise[:5]))
+            logger.warning(
+                "%s: %d line(s) that are no pallet tag: %s",
+                where,
+                len(noise),
+                ", ".join(repr(n) for n in noise[:5]),
+            )
         if counts:
             result = self.policy.resolve(list(counts), self.protocol)  # several → fault
             n = counts[result.require()]
             if n < self.confirmations:
-                raise RfidError(f"{where}: {result.tag_id} arrived {n} time(s) within "
-                                f"{timeout:.2f} s, {self.confirmations} needed")
+                raise RfidError(
+                    f"{where}: {result.tag_id} arrived {n} time(s) within "
+                    f"{timeout:.2f} s, {self.confirmations} needed"
+                )
             return result
         if noise:
-            raise BadTagIdError(f"{where}: read {noise[0]!r}, which is not a pallet tag of the "
-                                f"configured form (prefix, suffix, ID pattern "
-                                f"{self.policy.pattern.pattern!r})")
+            raise BadTagIdError(
+                f"{where}: read {noise[0]!r}, which is not a pallet tag of the "
+                f"configured form (prefix, suffix, ID pattern "
+                f"{self.policy.pattern.pattern!r})"
+            )
         if not no_tag and triggered and self.line_format.no_tag:
             raise RfidTimeoutError(f"{where}: no answer to the trigger within {timeout:.2f} s")
         return TagRead(None, self.protocol)

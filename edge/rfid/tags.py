@@ -87,8 +87,10 @@ class IdPolicy:
             return raw.hex().upper()
         text = raw.strip(b"\x00 ")
         if not text or not all(0x21 <= b <= 0x7E for b in text):
-            raise BadTagIdError(f"tag ID {raw.hex().upper()} is not printable ASCII "
-                                f"(the reader is set to id_encoding: ascii)")
+            raise BadTagIdError(
+                f"tag ID {raw.hex().upper()} is not printable ASCII "
+                f"(the reader is set to id_encoding: ascii)"
+            )
         return text.decode("ascii")
 
     @staticmethod

@@ -29,8 +29,17 @@ from edge.store.folder import YamlFolderStore
 from edge.store.sqlite import SqliteStore
 
 __all__ = [
-    "BACKENDS", "ImportResult", "ModelStore", "PalletRecord", "Pick", "SqliteStore",
-    "StoreConfig", "StoreEntry", "YamlFolderStore", "load_models", "open_store",
+    "BACKENDS",
+    "ImportResult",
+    "ModelStore",
+    "PalletRecord",
+    "Pick",
+    "SqliteStore",
+    "StoreConfig",
+    "StoreEntry",
+    "YamlFolderStore",
+    "load_models",
+    "open_store",
 ]
 
 # kind in the configuration → store factory

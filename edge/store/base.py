@@ -135,8 +135,9 @@ class ModelStore(Protocol):
         """All pallets, sorted by id."""
         ...
 
-    def import_models(self, models: Sequence[PalletModel], *,
-                      replace: bool = False) -> list[ImportResult]:
+    def import_models(
+        self, models: Sequence[PalletModel], *, replace: bool = False
+    ) -> list[ImportResult]:
         """Add nominal models, all or none.
 
         A model identical to the stored nominal is left alone (``unchanged``,
@@ -146,14 +147,14 @@ class ModelStore(Protocol):
         """
         ...
 
-    def mark_picked(self, pallet_id: str, parcel_id: str, *,
-                    expected_version: int) -> PalletRecord:
+    def mark_picked(self, pallet_id: str, parcel_id: str, *, expected_version: int) -> PalletRecord:
         """Record that the robot removed a parcel; ``BadPickError`` for an unknown
         or already-picked parcel."""
         ...
 
-    def record_detection(self, pallet_id: str, detection: Detection, *,
-                         expected_version: int) -> PalletRecord:
+    def record_detection(
+        self, pallet_id: str, detection: Detection, *, expected_version: int
+    ) -> PalletRecord:
         """Keep a detection's poses as the pallet's corrected scheme."""
         ...
 
@@ -188,9 +189,17 @@ def nominal_json(model: PalletModel) -> str:
     return json.dumps(model_to_dict(model), sort_keys=True, separators=(",", ":"))
 
 
-def parse_stored(where: str, pallet_id: str, nominal: str, picks: str,
-                 detection: str | None, detected_at: float | None, version: int,
-                 created_at: float, updated_at: float) -> PalletRecord:
+def parse_stored(
+    where: str,
+    pallet_id: str,
+    nominal: str,
+    picks: str,
+    detection: str | None,
+    detected_at: float | None,
+    version: int,
+    created_at: float,
+    updated_at: float,
+) -> PalletRecord:
     """A record from its stored columns; :class:`StoredModelCorruptError` names what is wrong."""
     source = f"{where}: pallet {pallet_id}"
     try:
@@ -223,8 +232,12 @@ def parse_stored(where: str, pallet_id: str, nominal: str, picks: str,
         except (ValueError, EdgeError) as err:
             raise StoredModelCorruptError(f"{source}: detection: {err}") from err
     return PalletRecord(
-        nominal=model, version=version, created_at=from_timestamp(created_at),
-        updated_at=from_timestamp(updated_at), picks=pick_list, detection=result,
+        nominal=model,
+        version=version,
+        created_at=from_timestamp(created_at),
+        updated_at=from_timestamp(updated_at),
+        picks=pick_list,
+        detection=result,
         detected_at=from_timestamp(detected_at) if detected_at is not None else None,
     )
 
@@ -240,8 +253,10 @@ def check_detection(record: PalletRecord, detection: Detection) -> None:
         raise ModelError(f"{where}: detection names parcels {unknown} the model does not have")
     gone = sorted(parcels & set(record.picked))
     if gone:
-        raise ModelError(f"{where}: detection names parcels {gone} that were picked already "
-                         "(it was made on an older state of the pallet)")
+        raise ModelError(
+            f"{where}: detection names parcels {gone} that were picked already "
+            "(it was made on an older state of the pallet)"
+        )
 
 
 def model_files(paths: Sequence[str | Path]) -> list[Path]:
@@ -250,8 +265,11 @@ def model_files(paths: Sequence[str | Path]) -> list[Path]:
     for raw in paths:
         path = Path(raw)
         if path.is_dir():
-            files.extend(sorted(p for p in path.iterdir()
-                                if p.is_file() and p.suffix.lower() in MODEL_SUFFIXES))
+            files.extend(
+                sorted(
+                    p for p in path.iterdir() if p.is_file() and p.suffix.lower() in MODEL_SUFFIXES
+                )
+            )
         else:
             files.append(path)
     return files
@@ -274,8 +292,9 @@ def load_models(paths: Sequence[str | Path]) -> list[PalletModel]:
     for path in files:
         model = load_model(path)
         if model.pallet_id in seen:
-            raise ModelError(f"{path}: pallet_id: {model.pallet_id} is also in "
-                             f"{seen[model.pallet_id]}")
+            raise ModelError(
+                f"{path}: pallet_id: {model.pallet_id} is also in {seen[model.pallet_id]}"
+            )
         seen[model.pallet_id] = str(path)
         models.append(model)
     return models

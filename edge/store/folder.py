@@ -46,11 +46,17 @@ class YamlFolderStore:
             raise StoreError(f"{self.folder}: the model folder does not exist")
 
     def _files(self, pallet_id: str) -> list[Path]:
-        if (not pallet_id or pallet_id.startswith(".") or "/" in pallet_id
-                or "\\" in pallet_id or "\x00" in pallet_id):
+        if (
+            not pallet_id
+            or pallet_id.startswith(".")
+            or "/" in pallet_id
+            or "\\" in pallet_id
+            or "\x00" in pallet_id
+        ):
             raise ModelNotFoundError(f"{self.folder}: {pallet_id!r} cannot name a model file")
-        return [p for suffix in MODEL_SUFFIXES
-                if (p := self.folder / f"{pallet_id}{suffix}").is_file()]
+        return [
+            p for suffix in MODEL_SUFFIXES if (p := self.folder / f"{pallet_id}{suffix}").is_file()
+        ]
 
     def _load(self, path: Path, pallet_id: str) -> PalletRecord:
         try:
@@ -61,8 +67,9 @@ class YamlFolderStore:
         except OSError as err:
             raise StoreError(f"{path}: cannot read: {err.strerror or err}") from err
         if model.pallet_id != pallet_id:
-            raise StoredModelCorruptError(f"{path}: pallet_id: {model.pallet_id}, but the file "
-                                          f"name says {pallet_id}")
+            raise StoredModelCorruptError(
+                f"{path}: pallet_id: {model.pallet_id}, but the file name says {pallet_id}"
+            )
         moment = from_timestamp(mtime)
         return PalletRecord(model, FOLDER_VERSION, moment, moment)
 
@@ -82,35 +89,43 @@ class YamlFolderStore:
 
     def entries(self) -> list[StoreEntry]:
         try:
-            files = sorted(p for p in self.folder.iterdir()
-                           if p.is_file() and p.suffix.lower() in MODEL_SUFFIXES)
+            files = sorted(
+                p
+                for p in self.folder.iterdir()
+                if p.is_file() and p.suffix.lower() in MODEL_SUFFIXES
+            )
         except OSError as err:
             raise StoreError(f"{self.folder}: cannot list: {err.strerror or err}") from err
         out = []
         for path in files:
             try:
                 record = self.get(path.stem)
-                out.append(StoreEntry(record.pallet_id, record.version, len(record.nominal), 0,
-                                      record.updated_at))
+                out.append(
+                    StoreEntry(
+                        record.pallet_id, record.version, len(record.nominal), 0, record.updated_at
+                    )
+                )
             except StoreError as err:
-                out.append(StoreEntry(path.stem, 0, 0, 0, from_timestamp(0.0),
-                                      problem=str(err)))
+                out.append(StoreEntry(path.stem, 0, 0, 0, from_timestamp(0.0), problem=str(err)))
         return out
 
     def _refuse(self, what: str) -> NoReturn:
-        raise StoreReadOnlyError(f"{self.folder}: the folder store is read-only: cannot {what} "
-                                 "(edit the files, or use the sqlite store)")
+        raise StoreReadOnlyError(
+            f"{self.folder}: the folder store is read-only: cannot {what} "
+            "(edit the files, or use the sqlite store)"
+        )
 
-    def import_models(self, models: Sequence[PalletModel], *,
-                      replace: bool = False) -> list[ImportResult]:
+    def import_models(
+        self, models: Sequence[PalletModel], *, replace: bool = False
+    ) -> list[ImportResult]:
         self._refuse("import models")
 
-    def mark_picked(self, pallet_id: str, parcel_id: str, *,
-                    expected_version: int) -> PalletRecord:
+    def mark_picked(self, pallet_id: str, parcel_id: str, *, expected_version: int) -> PalletRecord:
         self._refuse("record a pick")
 
-    def record_detection(self, pallet_id: str, detection: Detection, *,
-                         expected_version: int) -> PalletRecord:
+    def record_detection(
+        self, pallet_id: str, detection: Detection, *, expected_version: int
+    ) -> PalletRecord:
         self._refuse("record a detection")
 
     def delete(self, pallet_id: str, *, expected_version: int | None = None) -> None:
@@ -123,7 +138,9 @@ class YamlFolderStore:
         return self
 
     def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None,
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
         self.close()

@@ -91,18 +91,23 @@ class SqliteStore:
         self.location = str(self.path)
         self._lock = threading.RLock()
         if not self.path.parent.is_dir():
-            raise StoreError(f"{self.path}: cannot open the model store: folder "
-                             f"{self.path.parent} does not exist")
+            raise StoreError(
+                f"{self.path}: cannot open the model store: folder "
+                f"{self.path.parent} does not exist"
+            )
         try:
-            conn = sqlite3.connect(self.path, timeout=busy_timeout_s, isolation_level=None,
-                                   check_same_thread=False)
+            conn = sqlite3.connect(
+                self.path, timeout=busy_timeout_s, isolation_level=None, check_same_thread=False
+            )
         except sqlite3.Error as err:
             raise StoreError(f"{self.path}: cannot open the model store: {err}") from err
         try:
             mode = conn.execute("PRAGMA journal_mode=WAL").fetchone()[0]
             if str(mode).lower() != "wal":
-                raise StoreError(f"{self.path}: the file system does not allow WAL mode "
-                                 f"(journal mode stays {mode}); use a local disk")
+                raise StoreError(
+                    f"{self.path}: the file system does not allow WAL mode "
+                    f"(journal mode stays {mode}); use a local disk"
+                )
             conn.execute("PRAGMA synchronous=FULL")
             self._conn: sqlite3.Connection | None = conn
             self._migrate()
@@ -124,8 +129,10 @@ class SqliteStore:
         with self._write("prepare the schema") as db:
             found = db.execute("PRAGMA user_version").fetchone()[0]
             if found > SCHEMA_VERSION:
-                raise StoreError(f"{self.path}: written by a newer edge (schema {found}, "
-                                 f"this one knows {SCHEMA_VERSION})")
+                raise StoreError(
+                    f"{self.path}: written by a newer edge (schema {found}, "
+                    f"this one knows {SCHEMA_VERSION})"
+                )
             if found < SCHEMA_VERSION:
                 for statement in SCHEMA.split(";"):
                     if statement.strip():
@@ -163,10 +170,12 @@ class SqliteStore:
     def _record(self, row: Sequence[Any]) -> PalletRecord:
         return parse_stored(self.location, *row)
 
-    def _locked_row(self, db: sqlite3.Connection, pallet_id: str,
-                    expected_version: int | None) -> Sequence[Any]:
-        row = db.execute(f"SELECT {COLUMNS} FROM pallets WHERE pallet_id = ?",
-                         (pallet_id,)).fetchone()
+    def _locked_row(
+        self, db: sqlite3.Connection, pallet_id: str, expected_version: int | None
+    ) -> Sequence[Any]:
+        row = db.execute(
+            f"SELECT {COLUMNS} FROM pallets WHERE pallet_id = ?", (pallet_id,)
+        ).fetchone()
         if row is None:
             raise ModelNotFoundError(f"{self.path}: no model stored for pallet {pallet_id}")
         if expected_version is not None and row[5] != expected_version:
@@ -185,34 +194,40 @@ class SqliteStore:
         return self._record(rows[0])
 
     def entries(self) -> list[StoreEntry]:
-        rows = self._read("SELECT pallet_id, version, parcels, picked, updated_at "
-                          "FROM pallets ORDER BY pallet_id")
+        rows = self._read(
+            "SELECT pallet_id, version, parcels, picked, updated_at FROM pallets ORDER BY pallet_id"
+        )
         return [StoreEntry(r[0], r[1], r[2], r[3], from_timestamp(r[4])) for r in rows]
 
     # ------------------------------------------------------------- writing
 
-    def import_models(self, models: Sequence[PalletModel], *,
-                      replace: bool = False) -> list[ImportResult]:
+    def import_models(
+        self, models: Sequence[PalletModel], *, replace: bool = False
+    ) -> list[ImportResult]:
         ids = [m.pallet_id for m in models]
         if len(set(ids)) != len(ids):
-            raise ModelError(f"pallet ids given more than once: "
-                             f"{sorted({i for i in ids if ids.count(i) > 1})}")
+            raise ModelError(
+                f"pallet ids given more than once: {sorted({i for i in ids if ids.count(i) > 1})}"
+            )
         results: list[ImportResult] = []
         conflicts: list[str] = []
         now = time.time()
         with self._write("import models") as db:
             for model in models:
                 text = nominal_json(model)
-                row = db.execute(f"SELECT {COLUMNS} FROM pallets WHERE pallet_id = ?",
-                                 (model.pallet_id,)).fetchone()
+                row = db.execute(
+                    f"SELECT {COLUMNS} FROM pallets WHERE pallet_id = ?", (model.pallet_id,)
+                ).fetchone()
                 if row is None:
-                    retired = db.execute("SELECT last_version FROM retired WHERE pallet_id = ?",
-                                         (model.pallet_id,)).fetchone()
+                    retired = db.execute(
+                        "SELECT last_version FROM retired WHERE pallet_id = ?", (model.pallet_id,)
+                    ).fetchone()
                     version = retired[0] + 1 if retired else 1
                     db.execute(
                         "INSERT INTO pallets (pallet_id, version, nominal, parcels, created_at, "
                         "updated_at) VALUES (?, ?, ?, ?, ?, ?)",
-                        (model.pallet_id, version, text, len(model), now, now))
+                        (model.pallet_id, version, text, len(model), now, now),
+                    )
                     action = "added"
                 elif row[1] == text:
                     results.append(ImportResult(self._record(row), "unchanged"))
@@ -223,7 +238,8 @@ class SqliteStore:
                         "UPDATE pallets SET version = ?, nominal = ?, parcels = ?, picks = '[]', "
                         "picked = 0, detection = NULL, detected_at = NULL, created_at = ?, "
                         "updated_at = ? WHERE pallet_id = ?",
-                        (version, text, len(model), now, now, model.pallet_id))
+                        (version, text, len(model), now, now, model.pallet_id),
+                    )
                     action = "replaced"
                 else:
                     conflicts.append(model.pallet_id)
@@ -237,8 +253,7 @@ class SqliteStore:
                 )
         return results
 
-    def mark_picked(self, pallet_id: str, parcel_id: str, *,
-                    expected_version: int) -> PalletRecord:
+    def mark_picked(self, pallet_id: str, parcel_id: str, *, expected_version: int) -> PalletRecord:
         now = time.time()
         with self._write("record a pick") as db:
             record = self._record(self._locked_row(db, pallet_id, expected_version))
@@ -250,12 +265,15 @@ class SqliteStore:
             db.execute(
                 "UPDATE pallets SET version = ?, picks = ?, picked = ?, updated_at = ? "
                 "WHERE pallet_id = ?",
-                (record.version + 1, _picks_json(picks), len(picks), now, pallet_id))
-        return dataclasses.replace(record, version=record.version + 1, picks=picks,
-                                   updated_at=from_timestamp(now))
+                (record.version + 1, _picks_json(picks), len(picks), now, pallet_id),
+            )
+        return dataclasses.replace(
+            record, version=record.version + 1, picks=picks, updated_at=from_timestamp(now)
+        )
 
-    def record_detection(self, pallet_id: str, detection: Detection, *,
-                         expected_version: int) -> PalletRecord:
+    def record_detection(
+        self, pallet_id: str, detection: Detection, *, expected_version: int
+    ) -> PalletRecord:
         now = time.time()
         text = json.dumps(detection_data(detection), separators=(",", ":"))
         with self._write("record a detection") as db:
@@ -264,17 +282,24 @@ class SqliteStore:
             db.execute(
                 "UPDATE pallets SET version = ?, detection = ?, detected_at = ?, updated_at = ? "
                 "WHERE pallet_id = ?",
-                (record.version + 1, text, now, now, pallet_id))
-        return dataclasses.replace(record, version=record.version + 1, detection=detection,
-                                   detected_at=from_timestamp(now),
-                                   updated_at=from_timestamp(now))
+                (record.version + 1, text, now, now, pallet_id),
+            )
+        return dataclasses.replace(
+            record,
+            version=record.version + 1,
+            detection=detection,
+            detected_at=from_timestamp(now),
+            updated_at=from_timestamp(now),
+        )
 
     def delete(self, pallet_id: str, *, expected_version: int | None = None) -> None:
         with self._write("delete a model") as db:
             row = self._locked_row(db, pallet_id, expected_version)
             db.execute("DELETE FROM pallets WHERE pallet_id = ?", (pallet_id,))
-            db.execute("INSERT OR REPLACE INTO retired (pallet_id, last_version) VALUES (?, ?)",
-                       (pallet_id, row[5]))
+            db.execute(
+                "INSERT OR REPLACE INTO retired (pallet_id, last_version) VALUES (?, ?)",
+                (pallet_id, row[5]),
+            )
 
     # ------------------------------------------------------------- lifecycle
 
@@ -288,12 +313,15 @@ class SqliteStore:
         return self
 
     def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None,
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
         self.close()
 
 
 def _picks_json(picks: Sequence[Pick]) -> str:
-    return json.dumps([{"id": p.parcel_id, "at": p.at.timestamp()} for p in picks],
-                      separators=(",", ":"))
+    return json.dumps(
+        [{"id": p.parcel_id, "at": p.at.timestamp()} for p in picks], separators=(",", ":")
+    )
