@@ -89,3 +89,33 @@ class ModelNotFoundError(StoreError):
     """No model is stored for a pallet id."""
 
     fault = FaultCode.MODEL_NOT_FOUND
+
+
+class PlcError(DeviceError):
+    """The PLC link failed: the peer went away, a request to it failed or timed out."""
+
+    fault = FaultCode.PLC_LOST
+
+
+class PlcInitError(PlcError, DeviceInitError):
+    """The PLC link could not be started (port in use, PLC unreachable at start)."""
+
+
+class PlcMapError(ConfigError):
+    """A register map is malformed (names the file and the field)."""
+
+
+class PlcValueError(EdgeError):
+    """A value does not fit its register field (names the field, the value and the range).
+
+    Raised by the codec before anything is written: the result is then answered
+    as a fault instead of being sent with a wrong number.
+    """
+
+
+class PlcStateError(EdgeError):
+    """The PLC link was asked for something its handshake state does not allow.
+
+    For instance a result for a job that is not (or no longer) waiting for one:
+    the PLC already got an answer for it (a timeout) or never asked for it.
+    """

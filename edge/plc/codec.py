@@ -1,0 +1,169 @@
+"""Pure codec: engineering values <-> the bytes of a register map's image.
+
+Both protocols are handled as one byte image:
+
+- **Modbus**: register ``a`` is bytes ``2a, 2a+1`` of the image, high byte
+  first (bytes inside a register are always big-endian). A 32-bit value takes
+  two registers; the map's ``word_order`` says which comes first: ``big`` =
+  high word at the lower address (``ABCD``), ``little`` = low word first
+  (``CDAB``, what ``mbpoll`` reads without ``-B``). A ``bool`` is a whole
+  register holding 0 or 1.
+- **S7**: the image is the data block, big-endian throughout; a ``bool`` is
+  one bit of a byte.
+
+Scaling: engineering value = raw × scale. Integers are rounded half away from
+zero from the value's shortest decimal form (``12.35`` mm at scale 0.1 is
+124, never banker's 123 or 123.4999… = 123); a value outside the type's range,
+NaN or infinity raises :class:`PlcValueError` naming the field: nothing is
+clipped. Strings are ASCII, padded with NUL bytes.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Iterable, Mapping, Sequence
+from decimal import ROUND_HALF_UP, Decimal
+
+from edge.errors import PlcValueError
+from edge.plc.regmap import INTEGER_TYPES, Field, RegisterMap
+
+Value = bool | int | float | str
+
+_FLOAT32_MAX = 3.4028234663852886e38
+_STRUCT = {"uint16": ">H", "int16": ">h", "uint32": ">I", "int32": ">i", "float32": ">f"}
+
+
+def round_half_away(x: float | Decimal) -> int:
+    """Round to the nearest integer, halves away from zero (2.5 -> 3, -2.5 -> -3)."""
+    return int(Decimal(x).to_integral_value(rounding=ROUND_HALF_UP))
+
+
+def to_raw(f: Field, value: Value) -> Value:
+    """The raw register value for an engineering value (scaled, rounded, range-checked)."""
+    if f.type == "bool":
+        if not isinstance(value, bool):
+            raise PlcValueError(f"{f.name}: a bool field needs True or False, got {value!r}")
+        return value
+    if f.type == "string":
+        if not isinstance(value, str):
+            raise PlcValueError(f"{f.name}: a string field needs a str, got {value!r}")
+        if not value.isascii() or "\x00" in value:
+            raise PlcValueError(f"{f.name}: {value!r} is not plain ASCII")
+        if len(value) > f.length:
+            raise PlcValueError(f"{f.name}: {value!r} is longer than {f.length} characters")
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise PlcValueError(f"{f.name}: needs a number, got {value!r}")
+    if not math.isfinite(value):
+        raise PlcValueError(f"{f.name}: {value!r} cannot be sent to the PLC")
+    if f.type == "float32":
+        raw = value / f.scale
+        if abs(raw) > _FLOAT32_MAX:
+            raise PlcValueError(f"{f.name}: {value!r} is beyond the float32 range")
+        return float(raw)
+    exact = Decimal(value) if isinstance(value, int) else Decimal(repr(value))
+    n = round_half_away(exact / Decimal(repr(f.scale)))
+    lo, hi, _ = INTEGER_TYPES[f.type]
+    if not lo <= n <= hi:
+        raise PlcValueError(f"{f.name}: {value!r} {f.unit} is raw {n}, outside the {f.type} "
+                            f"range [{lo}, {hi}] at scale {f.scale}")
+    return n
+
+
+def from_raw(f: Field, raw: Value) -> Value:
+    """The engineering value of a raw register value (raw × scale)."""
+    if f.type in ("bool", "string") or f.scale == 1:
+        return raw
+    if f.type == "float32":
+        return float(raw) * f.scale
+    return float(Decimal(int(raw)) * Decimal(repr(f.scale)))
+
+
+def encode_into(image: bytearray, f: Field, value: Value) -> None:
+    """Write one field's engineering value into ``image`` (nothing else changes)."""
+    raw = to_raw(f, value)
+    if f.type == "bool":
+        if f.bit is None:  # Modbus: a register holding 0 or 1
+            image[f.byte_offset:f.end] = (1 if raw else 0).to_bytes(2, "big")
+        elif raw:
+            image[f.byte_offset] |= 1 << f.bit
+        else:
+            image[f.byte_offset] &= ~(1 << f.bit) & 0xFF
+        return
+    if f.type == "string":
+        data = str(raw).encode("ascii").ljust(f.size, b"\x00")
+    else:
+        data = _swap_words(f, struct.pack(_STRUCT[f.type], raw))
+    image[f.byte_offset:f.end] = data
+
+
+def decode(image: bytes | bytearray, f: Field) -> Value:
+    """One field's engineering value from ``image``.
+
+    A Modbus ``bool`` register holding anything but 0 or 1 raises
+    :class:`PlcValueError`: the PLC must write 0 or 1.
+    """
+    data = bytes(image[f.byte_offset:f.end])
+    if len(data) != f.size:
+        raise PlcValueError(f"{f.name}: the image ends before the field")
+    if f.type == "bool":
+        if f.bit is not None:
+            return bool(data[0] >> f.bit & 1)
+        word = int.from_bytes(data, "big")
+        if word not in (0, 1):
+            raise PlcValueError(f"{f.name}: a bool register must hold 0 or 1, got {word}")
+        return word == 1
+    if f.type == "string":
+        return data.rstrip(b"\x00").decode("ascii", errors="replace")
+    (raw,) = struct.unpack(_STRUCT[f.type], _swap_words(f, data))
+    return from_raw(f, raw)
+
+
+def encode_values(regmap: RegisterMap, values: Mapping[str, Value],
+                  image: bytearray) -> list[Field]:
+    """Encode several fields into ``image``; all are checked before any byte changes.
+
+    Returns the fields written, in map order. Unknown names are an error (a bug).
+    """
+    fields = sorted((regmap[name] for name in values), key=lambda f: (f.byte_offset, f.bit or 0))
+    for f in fields:
+        to_raw(f, values[f.name])
+    for f in fields:
+        encode_into(image, f, values[f.name])
+    return fields
+
+
+def decode_fields(regmap: RegisterMap, image: bytes | bytearray,
+                  names: Iterable[str]) -> dict[str, Value]:
+    """Decode several fields by name."""
+    return {name: decode(image, regmap[name]) for name in names}
+
+
+def spans(fields: Sequence[Field]) -> list[tuple[int, int]]:
+    """Byte ranges (start, end) covering ``fields``, adjacent ones merged, gaps kept out."""
+    out: list[tuple[int, int]] = []
+    for f in sorted(fields, key=lambda f: f.byte_offset):
+        if out and f.byte_offset <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], f.end))
+        else:
+            out.append((f.byte_offset, f.end))
+    return out
+
+
+def bytes_to_registers(data: bytes | bytearray) -> list[int]:
+    """Big-endian 16-bit registers from an even number of bytes."""
+    if len(data) % 2:
+        raise ValueError("Modbus data must be a whole number of registers")
+    return [int.from_bytes(data[i:i + 2], "big") for i in range(0, len(data), 2)]
+
+
+def registers_to_bytes(registers: Iterable[int]) -> bytes:
+    """Bytes of 16-bit registers, each high byte first."""
+    return b"".join(int(r).to_bytes(2, "big") for r in registers)
+
+
+def _swap_words(f: Field, data: bytes) -> bytes:
+    if f.word_order == "little" and len(data) == 4:
+        return data[2:] + data[:2]
+    return data
