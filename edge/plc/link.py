@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
-from edge.errors import EdgeError, FaultCode, PlcValueError
+from edge.errors import ConfigError, EdgeError, FaultCode, PlcValueError
 from edge.plc.block import result_block
 from edge.plc.codec import decode_fields, encode_values, spans, to_raw
 from edge.plc.codes import InterfaceCode, StateCode, fault_code
@@ -140,8 +140,9 @@ class RegisterLink:
             if self._closed:
                 return
             self._closed = True
-            if self._started:
-                self._shutdown()
+            started = self._started
+        if started:  # outside the lock: a transport thread may be waiting for it
+            self._shutdown()
 
     def __enter__(self) -> RegisterLink:
         self.start()
@@ -265,8 +266,8 @@ def open_link(config: PlcConfig, regmap: RegisterMap | None = None) -> RegisterL
     """The link ``config.protocol`` names, with its map (loaded from ``config`` if not given)."""
     regmap = regmap or load_map(config.map_path)
     if regmap.protocol != config.protocol:
-        raise EdgeError(f"{regmap.source}: a {regmap.protocol} map, but plc.protocol is "
-                        f"{config.protocol}")
+        raise ConfigError(f"{regmap.source}: a {regmap.protocol} map, but plc.protocol is "
+                          f"{config.protocol}")
     return BACKENDS[config.protocol](regmap, config)
 
 
