@@ -20,6 +20,7 @@ from edge.errors import EdgeError
 # Sub-command modules, in the order ``edge --help`` lists them.
 COMMAND_MODULES = (
     "edge.cli.detection",
+    "edge.cli.plc",
 )
 
 EXIT_ERROR = 2

@@ -184,7 +184,9 @@ class RegisterMap:
             return str(f.address)
         if f.bit is not None:
             return f"DBX{f.byte_offset}.{f.bit}"
-        return {2: "DBW", 4: "DBD"}.get(f.size, "DBB") + str(f.byte_offset)
+        if f.type == "string":
+            return f"DBB{f.byte_offset}–{f.end - 1}"
+        return {2: "DBW", 4: "DBD"}[f.size] + str(f.byte_offset)
 
     def to_dict(self) -> dict[str, Any]:
         """The flattened form of ``edge plc-map MAP --json`` (interface spec)."""
@@ -208,7 +210,7 @@ class RegisterMap:
         out.update(type=f.type)
         if f.type == "string":
             out["length"] = f.length
-        out.update(scale=f.scale, unit=f.unit, access=f.access, word_order=f.word_order,
+        out.update(scale=int(f.scale) if f.scale.is_integer() else f.scale, unit=f.unit, access=f.access, word_order=f.word_order,
                    description=f.description)
         return out
 
@@ -425,22 +427,19 @@ def _words(ftype: str) -> int:
 
 
 def _check_overlaps(fields: list[Field], protocol: Protocol, source: str) -> None:
+    """No bit belongs to two fields. (Appliance-owned fields are never bools, so a byte
+    holding a PLC bit is never written by the appliance: S7 bit writes overwrite bytes.)"""
     owner: dict[tuple[int, int], Field] = {}
-    byte_access: dict[int, Field] = {}
     for f in fields:
         bits = [f.bit] if f.bit is not None else list(range(8))
         for byte in range(f.byte_offset, f.end):
             for b in bits:
                 other = owner.setdefault((byte, b), f)
                 if other is not f:
+                    hint = ("" if other.access == f.access else
+                            ": keep PLC-owned and appliance-owned data in separate bytes")
                     raise PlcMapError(f"{source}: {f.name} ({_where(f, protocol)}) overlaps "
-                                      f"{other.name} ({_where(other, protocol)})")
-            first = byte_access.setdefault(byte, f)
-            if first.access != f.access:
-                raise PlcMapError(
-                    f"{source}: {f.name} ({_where(f, protocol)}) and {first.name} "
-                    f"({_where(first, protocol)}) share byte {byte} but are written by "
-                    "different sides: keep PLC-owned and appliance-owned bits in separate bytes")
+                                      f"{other.name} ({_where(other, protocol)}){hint}")
 
 
 def _where(f: Field, protocol: Protocol) -> str:
