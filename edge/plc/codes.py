@@ -61,7 +61,7 @@ class RequestError(IntEnum):
     PLC_BAD_REQUEST = 260  # the PLC wrote something the appliance cannot use
     JOB_ID_ZERO = 261  # trigger raised with job_id 0 (job ids are 1..65535)
     JOB_ID_REPEATED = 262  # trigger raised with the job_id of the previous request
-    JOB_ID_CHANGED = 263  # job_id changed while trigger stayed high (a request needs an edge)
+    JOB_ID_CHANGED = 263  # job_id changed while a request runs
     TRIGGER_WHILE_BUSY = 264  # trigger raised again before the running request was answered
     TRIGGER_HELD = 265  # trigger still high long after the answer (trigger_hold_s)
     PICKED_UNKNOWN = 266  # picked is not the index of a PICK slot of the last result
@@ -132,7 +132,7 @@ _DESCRIPTIONS: dict[str, str] = {
     "PLC_BAD_REQUEST": "the PLC wrote something the appliance cannot use",
     "JOB_ID_ZERO": "trigger raised with job_id 0: job ids are 1..65535",
     "JOB_ID_REPEATED": "trigger raised with the previous request's job_id: use a new one",
-    "JOB_ID_CHANGED": "job_id changed while trigger stayed high: drop trigger first",
+    "JOB_ID_CHANGED": "job_id changed while a request runs: wait for its answer",
     "TRIGGER_WHILE_BUSY": "trigger raised again before the running request was answered",
     "TRIGGER_HELD": "trigger still high long after the answer: drop it",
     "PICKED_UNKNOWN": "picked is not the index of a PICK slot of the last result",

@@ -54,6 +54,10 @@ Text version, for the PLC program:
 1. Wait for `state` = 1 (ready) and a changing `heartbeat`.
 2. Write `job_id` = a new number (1..65535, never the previous one; wrap 65535 → 1),
    then `trigger` = 1 (or both in one write: the appliance reads them together).
+   A request is `trigger` = 1 with a `job_id` the appliance has not yet seen with
+   the trigger: normally a rising edge; a new `job_id` written while `trigger` is
+   still 1 also counts (so a drop to 0 that fell between two of its reads does
+   not lose the request).
 3. Wait until `result_job_id` = `job_id` (about 1 s; give up after your own timeout).
    While busy, `state` = 2 and `verdict` = 0.
 4. Read the result: the header (`result_job_id`, `result_seq`) with the first read,
@@ -72,14 +76,14 @@ Text version, for the PLC program:
 |---|---|---|
 | 0 starting | answered at once | `verdict` 3, `reason_code` 271 |
 | 1 ready | accepted: `state` 2, `verdict` 0, `result_job_id` 0 | the result, then `state` 1 |
-| 2 busy | refused, `request_error` 264 | (the running request's answer comes) |
+| 2 busy | refused, `request_error` 264 (a new `job_id` alone: 263) | (the running request's answer comes) |
 | 3 fault | answered at once | `verdict` 3, `reason_code` = `fault_code` |
 
 | the PLC writes | the appliance |
 |---|---|
 | `trigger` 0 → 1 with `job_id` 0 | refuses: `request_error` 261, no answer |
 | `trigger` 0 → 1 with the previous `job_id` | refuses: `request_error` 262, sets `result_job_id` 0 |
-| `job_id` changes while `trigger` stays 1 | refuses: `request_error` 263 (drop `trigger` first) |
+| `job_id` changes while `trigger` stays 1 and a request runs | refuses: `request_error` 263 |
 | `trigger` stays 1 longer than `trigger_hold_s` (10 s) after the answer | `request_error` 265 until it drops |
 | `trigger` 1 → 0 before the answer | goes on; the answer still comes |
 | no answer within `result_timeout_s` (60 s) | answers `verdict` 3, `reason_code` 270 |

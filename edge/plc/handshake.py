@@ -9,21 +9,23 @@ and each group as atomically as its transport allows.
 
 Rules (the PLC programmer's version is in ``docs/plc.md``):
 
-- **Trigger**: a rising edge of ``trigger`` with a ``job_id`` (1..65535, not
-  the previous request's) is accepted when ready: ``state`` = busy, ``verdict``
-  = 0, ``result_job_id`` = 0. Refused (``request_error``, no answer): job id 0,
-  a repeated job id (which also clears ``result_job_id``, so the old result
-  cannot pass for the new one), an edge while busy. Answered at once with
-  ``verdict`` 3: a trigger while starting (271) or faulted (the fault's code).
+- **Trigger**: a request is ``trigger`` = 1 with a ``job_id`` (1..65535) not
+  seen with the trigger before: a rising edge, or a new ``job_id`` while the
+  trigger stayed high (the PLC's drop fell between two reads). It is accepted
+  when ready: ``state`` = busy, ``verdict`` = 0, ``result_job_id`` = 0.
+  Refused (``request_error``, no answer): job id 0, the previous request's
+  job id on a new edge (which also clears ``result_job_id``, so the old result
+  cannot pass for the new one), an edge (264) or a new job id (263) while
+  busy. Answered at once with ``verdict`` 3: a request while starting (271)
+  or faulted (the fault's code).
 - **Answer** (a result, or a fault): ``result_job_id`` = 0, then the whole result
   block, then ``result_job_id`` = job id and ``result_seq`` + 1 with ``state``.
   A reader that sees the same ``result_job_id`` and ``result_seq`` before and
   after reading the block has read one result, never a mix.
 - **Trigger drop**: the PLC clears ``trigger`` after the answer. A drop while
   busy is reported (:class:`TriggerDropped`); the answer still comes. A
-  ``job_id`` change while ``trigger`` stays high is refused (263); a trigger
-  held longer than ``trigger_hold_s`` after the answer is reported (265)
-  until it drops. A new request needs a new rising edge.
+  trigger held longer than ``trigger_hold_s`` after the answer is reported
+  (265) until it drops.
 - **Picked**: each change of ``picked`` to a non-zero index of a PICK slot of
   the last result reports that parcel removed (:class:`PickedReport`) and sets
   ``picked_ack`` to it; the PLC then writes 0 and ``picked_ack`` returns to 0.
@@ -172,6 +174,7 @@ class Handshake:
         self.result_seq = 0
         self.result_job_id = 0
         self.busy_job: int | None = None
+        self.last_request = Request()  # the PLC's fields as last seen
         self._busy_since = 0.0
         self._last_job = 0  # the last request's job id (accepted or answered)
         self._edge_job = 0  # job_id at the last rising edge of trigger
@@ -179,7 +182,6 @@ class Handshake:
         self._reset = False
         self._answered_at: float | None = None  # answer written while trigger was high
         self._held_reported = False
-        self._changed_reported = False
         self._picked = 0  # the last value of picked seen
         self._pickable: dict[int, str] = {}
         self._removed: set[int] = set()
@@ -246,6 +248,7 @@ class Handshake:
     def update(self, req: Request, now: float) -> Step:
         """Advance on the PLC's request fields as just read (and on time)."""
         p = _Pending()
+        self.last_request = req
         if req.fault_reset and not self._reset:
             p.events.append(FaultResetRequest())
             self._set_error(p, 0)
@@ -280,35 +283,34 @@ class Handshake:
         rising = req.trigger and not self._trigger
         falling = self._trigger and not req.trigger
         self._trigger = req.trigger
-        if rising:
+        if req.trigger and (rising or req.job_id != self._edge_job):
+            # A request: an edge, or a new job_id while trigger stayed high (the drop
+            # after the previous answer fell between two reads of the request fields).
             self._edge_job = req.job_id
             self._answered_at = None
-            self._held_reported = self._changed_reported = False
-            self._on_rising(p, req.job_id, now)
+            self._held_reported = False
+            self._on_request(p, req.job_id, rising, now)
         elif falling:
             if self.busy_job is not None:
                 p.events.append(TriggerDropped(self.busy_job))
             if self.request_error in (RequestError.TRIGGER_HELD, RequestError.JOB_ID_CHANGED):
                 self._set_error(p, 0)
-        elif req.trigger:
-            if req.job_id != self._edge_job and not self._changed_reported:
-                self._changed_reported = True
-                self._refuse(p, RequestError.JOB_ID_CHANGED,
-                             f"job_id changed to {req.job_id} while trigger stayed high "
-                             f"(request {self._edge_job}): drop trigger first")
-            if (self._answered_at is not None and not self._held_reported
-                    and now - self._answered_at > self.timeouts.trigger_hold_s):
-                self._held_reported = True
-                self._refuse(p, RequestError.TRIGGER_HELD,
-                             f"trigger still high {self.timeouts.trigger_hold_s:g} s after "
-                             f"answering job {self._last_job}")
+        elif (req.trigger and self._answered_at is not None and not self._held_reported
+              and now - self._answered_at > self.timeouts.trigger_hold_s):
+            self._held_reported = True
+            self._refuse(p, RequestError.TRIGGER_HELD,
+                         f"trigger still high {self.timeouts.trigger_hold_s:g} s after "
+                         f"answering job {self._last_job}")
 
-    def _on_rising(self, p: _Pending, job: int, now: float) -> None:
+    def _on_request(self, p: _Pending, job: int, rising: bool, now: float) -> None:
         if job == 0:
             self._refuse(p, RequestError.JOB_ID_ZERO, "trigger raised with job_id 0")
-        elif self.busy_job is not None:
+        elif self.busy_job is not None and rising:
             self._refuse(p, RequestError.TRIGGER_WHILE_BUSY,
                          f"trigger raised for job {job} while job {self.busy_job} runs")
+        elif self.busy_job is not None:
+            self._refuse(p, RequestError.JOB_ID_CHANGED,
+                         f"job_id changed to {job} while job {self.busy_job} runs")
         elif job == self._last_job:
             self._refuse(p, RequestError.JOB_ID_REPEATED,
                          f"trigger raised again with job_id {job}: use a new job id")

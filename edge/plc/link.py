@@ -40,6 +40,7 @@ from edge.plc.handshake import (
     PlcBack,
     PlcEvent,
     PlcLost,
+    Request,
     RequestRefused,
     Step,
     Timeouts,
@@ -123,6 +124,11 @@ class RegisterLink:
     @property
     def heartbeat(self) -> int:
         return self._hs.heartbeat
+
+    @property
+    def last_request(self) -> Request:
+        """The PLC's request fields as the handshake last saw them (for health pages)."""
+        return self._hs.last_request
 
     def start(self) -> None:
         with self._lock:

@@ -210,7 +210,8 @@ class RegisterMap:
         out.update(type=f.type)
         if f.type == "string":
             out["length"] = f.length
-        out.update(scale=int(f.scale) if f.scale.is_integer() else f.scale, unit=f.unit, access=f.access, word_order=f.word_order,
+        scale = int(f.scale) if f.scale.is_integer() else f.scale
+        out.update(scale=scale, unit=f.unit, access=f.access, word_order=f.word_order,
                    description=f.description)
         return out
 

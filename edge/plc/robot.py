@@ -186,7 +186,7 @@ class ModbusRobot(_Peer):
         self.requests += 1
         try:
             rr = self.client.read_holding_registers(address, count=count, device_id=self.unit_id)
-        except ModbusException as err:
+        except (ModbusException, OSError) as err:
             raise RobotError(f"reading {count} registers at {address}: {err}") from err
         if rr.isError():
             raise RobotError(f"reading {count} registers at {address}: exception "
@@ -200,7 +200,7 @@ class ModbusRobot(_Peer):
                 rr = self.client.write_register(address, values[0], device_id=self.unit_id)
             else:
                 rr = self.client.write_registers(address, values, device_id=self.unit_id)
-        except ModbusException as err:
+        except (ModbusException, OSError) as err:
             raise RobotError(f"writing {values} at {address}: {err}") from err
         if rr.isError():
             raise RobotError(f"writing {values} at {address}: exception {rr.exception_code}",

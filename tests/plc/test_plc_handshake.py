@@ -139,12 +139,20 @@ def test_trigger_drop_while_busy_is_reported_and_the_answer_still_comes(hs: Hand
     assert merged(hs.publish(5, block(), 1.0))["result_job_id"] == 5
 
 
-def test_job_id_changed_while_trigger_high_is_refused_once(hs: Handshake) -> None:
-    answer(hs, 1)
-    assert refused(hs.update(Request(trigger=True, job_id=2), 1.1)) == [
+def test_a_new_job_id_while_trigger_stayed_high_is_a_new_request(hs: Handshake) -> None:
+    answer(hs, 1)  # the PLC's drop to 0 fell between two reads: only the new id is seen
+    assert hs.update(Request(trigger=True, job_id=2), 1.1).events == (TriggerRequest(2),)
+
+
+def test_job_id_changed_while_busy_is_refused_once(hs: Handshake) -> None:
+    accept(hs, 1)
+    assert refused(hs.update(Request(trigger=True, job_id=2), 0.1)) == [
         RequestError.JOB_ID_CHANGED]
-    assert hs.update(Request(trigger=True, job_id=2), 1.2).events == ()
-    assert merged(hs.update(Request(trigger=False, job_id=2), 1.3))["request_error"] == 0
+    assert hs.update(Request(trigger=True, job_id=2), 0.2).events == ()
+    assert hs.busy_job == 1
+    step = hs.update(Request(trigger=False, job_id=2), 0.3)
+    assert step.events == (TriggerDropped(1),)
+    assert merged(step)["request_error"] == 0
 
 
 def test_trigger_held_after_the_answer_is_reported_once_until_dropped(hs: Handshake) -> None:
