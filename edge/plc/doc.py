@@ -173,6 +173,23 @@ _BLOCK = re.compile(r"(<!-- BEGIN plc-map (?P<path>\S+)(?P<parts>(?: \w+)*) -->\
                     r"(?P<body>.*?)(<!-- END plc-map -->)", re.DOTALL)
 
 
+_CONFIG_BLOCK = re.compile(r"(<!-- BEGIN plc-config -->\n)(.*?)(<!-- END plc-config -->)",
+                           re.DOTALL)
+
+
+def config_markdown() -> str:
+    """The ``plc:`` configuration keys, their defaults, ranges and meaning."""
+    from edge.config import describe
+    from edge.plc.config import PlcConfig
+
+    lines = ["| key | default | allowed | meaning |", "|---|---|---|---|"]
+    for key, default, allowed, doc in describe(PlcConfig, "plc"):
+        shown = list(default) if isinstance(default, tuple) else default
+        allowed = allowed.replace("|", r"\|")  # a pipe would end the table cell
+        lines.append(f"| `{key}` | `{shown!r}` | {allowed} | {doc} |")
+    return "\n".join(lines) + "\n"
+
+
 def render_doc(text: str, root: Path) -> str:
     """``text`` with every generated block replaced by the current generator output."""
     def fill(m: re.Match[str]) -> str:
@@ -180,7 +197,8 @@ def render_doc(text: str, root: Path) -> str:
         body = map_markdown(load_map(root / m.group("path")), parts)
         return f"{m.group(1)}{body}{m.group(5)}"
 
-    return _BLOCK.sub(fill, text)
+    text = _BLOCK.sub(fill, text)
+    return _CONFIG_BLOCK.sub(lambda m: f"{m.group(1)}{config_markdown()}{m.group(3)}", text)
 
 
 def update_doc(path: Path, root: Path) -> bool:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+import time
 from collections.abc import Iterator
 
 import pytest
@@ -11,6 +13,20 @@ from edge.plc.config import PlcConfig
 from edge.plc.modbus import ModbusServerLink
 from edge.plc.regmap import RegisterMap, load_map
 from edge.plc.robot import ModbusRobot, S7Plc
+
+
+@pytest.fixture(autouse=True)
+def no_thread_left_behind() -> Iterator[None]:
+    """Every link, server and cell a test starts is stopped by its end (small grace)."""
+    before = set(threading.enumerate())
+    yield
+    deadline = time.monotonic() + 3.0
+    while True:
+        left = [t for t in threading.enumerate() if t not in before and t.is_alive()]
+        if not left or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    assert not left, f"threads left running: {[t.name for t in left]}"
 
 
 @pytest.fixture(scope="session")
