@@ -17,7 +17,7 @@ from edge.plc.commission import serve_fixed
 from edge.plc.config import PlcConfig
 from edge.plc.doc import map_markdown
 from edge.plc.link import open_link
-from edge.plc.regmap import load_map
+from edge.plc.regmap import Protocol, load_map
 from edge.result import Detection, detection_from_dict
 
 DEFAULT_PORTS = {"modbus": 502, "s7": 102}
@@ -77,7 +77,7 @@ def load_results(path: Path) -> list[Detection]:
     return [detection_from_dict(d, f"{path}: result {i + 1}") for i, d in enumerate(docs)]
 
 
-def serve_config(args: argparse.Namespace, protocol: str) -> PlcConfig:
+def serve_config(args: argparse.Namespace, protocol: Protocol) -> PlcConfig:
     """The ``plc`` section of ``--config`` with the command line's map, host and port."""
     base = PlcConfig()
     if args.config is not None:

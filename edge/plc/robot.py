@@ -289,11 +289,22 @@ class S7Plc(_Peer):
         return decode_fields(self.regmap, self._copy(), names)
 
     def write_field(self, name: str, value: Value) -> None:
+        f = self.regmap[name]
+        self._locked(lambda: encode_into(self.memory, f, value))
+
+    def write_bytes(self, offset: int, data: bytes) -> None:
+        """Raw bytes of the PLC's own (spare bits a PLC program keeps next to its fields)."""
+        def put() -> None:
+            self.memory[offset:offset + len(data)] = data
+
+        self._locked(put)
+
+    def _locked(self, change: Callable[[], None]) -> None:
         if self.server is None:
-            encode_into(self.memory, self.regmap[name], value)
+            change()
             return
         self.server.lock_area(SrvArea.DB, self.db)
         try:
-            encode_into(self.memory, self.regmap[name], value)
+            change()
         finally:
             self.server.unlock_area(SrvArea.DB, self.db)

@@ -73,7 +73,7 @@ class Serve:
             self.lines.put(line.rstrip("\n"))
 
     def expect(self, text: str, timeout: float = 20.0) -> str:
-        seen = []
+        seen: list[str] = []
         while True:
             try:
                 line = self.lines.get(timeout=timeout)

@@ -60,7 +60,7 @@ def test_integer_round_trip_is_exact(ftype: str, word_order: str, data: st.DataO
     encode_into(image, f, value)
     assert image[:4] == b"\xa5" * 4 and image[8:] == b"\xa5" * 4  # nothing else touched
     assert to_raw(f, decode(image, f)) == raw
-    assert abs(decode(image, f) - raw * scale) <= 1e-9 * max(1.0, abs(raw * scale))
+    assert abs(float(decode(image, f)) - raw * scale) <= 1e-9 * max(1.0, abs(raw * scale))
 
 
 @given(value=st.floats(-2e5, 2e5, allow_nan=False), word_order=st.sampled_from(["big", "little"]))
@@ -68,7 +68,7 @@ def test_scaled_value_decodes_within_half_a_step(value: float, word_order: str) 
     f = field("int32", 0.1, word_order)
     image = bytearray(8)
     encode_into(image, f, value)
-    assert abs(decode(image, f) - value) <= 0.05 + 1e-9
+    assert abs(float(decode(image, f)) - value) <= 0.05 + 1e-9
 
 
 @given(value=st.floats(width=32, allow_nan=False, allow_infinity=False),

@@ -39,8 +39,8 @@ def test_plc_cycle_trigger_result_picked(s7_cell: Cell, s7_plc: S7Plc) -> None:
     result = s7_plc.request(1)
     block = result.block
     assert block.verdict is VerdictCode.OK and block.pallet_id == "EPAL-000123"
-    assert [(s.index, s.status) for s in block.slots] == [(1, SlotStatus.PICK), (2, SlotStatus.PICK),
-                                                          (3, SlotStatus.PICK)]
+    assert [s.index for s in block.slots] == [1, 2, 3]
+    assert {s.status for s in block.slots} == {SlotStatus.PICK}
     assert [s.x for s in block.slots] == [0.0, 100.0, 200.0]
     assert [s.yaw for s in block.slots] == pytest.approx([0.0, 1.5, 3.0])  # REAL, unscaled
     s7_plc.report_picked(3)
@@ -55,22 +55,13 @@ def test_the_appliance_never_writes_a_plc_byte(s7_cell: Cell, s7_plc: S7Plc,
     s7_plc.request(1)
     s7_plc.write_field("job_id", 2)
     s7_plc.write_field("picked", 0)
-    s7_plc.server.lock_area(*_db(s7_plc))  # type: ignore[union-attr]
-    s7_plc.memory[0] = 0b11111100  # the PLC's own spare bits of byte 0 (trigger, reset off)
-    s7_plc.memory[1] = 0xAB  # and its spare byte
-    s7_plc.server.unlock_area(*_db(s7_plc))  # type: ignore[union-attr]
+    s7_plc.write_bytes(0, bytes([0b11111100, 0xAB]))  # its spare bits (trigger, reset off)
     before = bytes(s7_plc.memory[plc_bytes.start:plc_bytes.stop])
     beat = s7_plc.read("heartbeat")
     s7_plc.wait_for(["heartbeat"], lambda v: v["heartbeat"] != beat, 5.0, "heartbeat")
     s7_cell.link.fault(211)
     s7_plc.wait_for(["state"], lambda v: v["state"] == StateCode.FAULT, 5.0, "fault state")
     assert bytes(s7_plc.memory[plc_bytes.start:plc_bytes.stop]) == before
-
-
-def _db(plc: S7Plc) -> tuple[object, int]:
-    from snap7.type import SrvArea
-
-    return SrvArea.DB, plc.db
 
 
 def test_plc_away_and_back_gets_the_whole_image_again(s7_cell: Cell, s7_plc: S7Plc) -> None:
