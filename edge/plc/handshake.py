@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 
 from edge.errors import PlcStateError
 from edge.plc.block import ResultBlock, fault_block
+from edge.plc.codec import to_raw
 from edge.plc.codes import InterfaceCode, RequestError, StateCode, VerdictCode
 from edge.plc.regmap import RegisterMap
 
@@ -215,7 +216,12 @@ class Handshake:
         return Step(writes=({"heartbeat": self.heartbeat},))
 
     def publish(self, job_id: int, block: ResultBlock, now: float) -> Step:
-        """Answer the running request with a result."""
+        """Answer the running request with a result.
+
+        Raises :class:`PlcStateError` if ``job_id`` is not waiting for an answer and
+        :class:`PlcValueError` if a value does not fit its field; the state is then
+        unchanged (the caller answers with a fault instead).
+        """
         self._check_busy(job_id)
         p = _Pending()
         self._answer(p, job_id, block, now)
@@ -343,13 +349,15 @@ class Handshake:
 
     def _answer(self, p: _Pending, job: int, block: ResultBlock, now: float) -> None:
         values: dict[str, Value] = dict(block.values(self.regmap))
-        if self.busy_job == job:
-            values["cycle_time_ms"] = max(0.0, (now - self._busy_since) * 1000.0)
+        busy = self.busy_job == job
+        values["cycle_time_ms"] = max(0.0, (now - self._busy_since) * 1000.0) if busy else 0
+        for name, value in values.items():  # refuse before any state changes
+            if name in self.regmap:
+                to_raw(self.regmap[name], value)
+        if busy:
             self.busy_job = None
             if self.state is StateCode.BUSY:
                 self.state = StateCode.READY
-        else:
-            values["cycle_time_ms"] = 0
         self.result_seq = (self.result_seq + 1) % COUNTER_WRAP
         self.result_job_id = job
         self._pickable = block.pickable

@@ -32,7 +32,7 @@ from typing import Protocol, runtime_checkable
 
 from edge.errors import ConfigError, EdgeError, FaultCode, PlcValueError
 from edge.plc.block import result_block
-from edge.plc.codec import decode_fields, encode_values, spans, to_raw
+from edge.plc.codec import decode_fields, encode_values, spans
 from edge.plc.codes import InterfaceCode, StateCode, fault_code
 from edge.plc.config import PlcConfig
 from edge.plc.handshake import (
@@ -67,7 +67,11 @@ class PlcLink(Protocol):
         """Stop and release everything; safe to call more than once."""
 
     def poll(self) -> list[PlcEvent]:
-        """Read the PLC's request fields, advance the handshake, return what happened."""
+        """Read the PLC's request fields, advance the handshake, return what happened.
+
+        Raises :class:`~edge.errors.PlcError` if the transport itself fails
+        (a PLC that is away is an event, :class:`PlcLost`, not an error).
+        """
 
     def ready(self) -> None:
         """The appliance finished starting: ``state`` = ready."""
@@ -200,8 +204,7 @@ class RegisterLink:
             self._check_running()
             try:
                 block = result_block(detection, self.config.calibration, self.regmap.slot_count)
-                for name, value in block.values(self.regmap).items():
-                    to_raw(self.regmap[name], value)
+                step = self._hs.publish(job_id, block, self._clock())
             except PlcValueError as err:
                 logger.error("PLC: result for job %d not sent: %s", job_id, err)
                 self._apply(self._hs.answer_fault(job_id, int(InterfaceCode.RESULT_UNENCODABLE),
@@ -211,7 +214,7 @@ class RegisterLink:
                 logger.warning("PLC: job %d: %d visible parcels beyond the map's %d slots are "
                                "left for the next request", job_id, block.left_out,
                                self.regmap.slot_count)
-            self._apply(self._hs.publish(job_id, block, self._clock()))
+            self._apply(step)
 
     def answer_fault(self, job_id: int, fault: FaultCode | int) -> None:
         with self._lock:

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from pymodbus.client import ModbusTcpClient
 from pymodbus.exceptions import ModbusException
 from snap7 import Server
-from snap7.type import SrvArea
+from snap7.server import EVC_DATA_WRITE
+from snap7.type import SrvArea, SrvEvent
 
 from edge.errors import EdgeError
 from edge.plc.block import ResultBlock, decode_block
@@ -247,6 +248,16 @@ class S7Plc(_Peer):
         self.db = db or regmap.db
         self.memory = bytearray(regmap.size)
         self.server: Server | None = None
+        self.history: list[bytes] | None = None  # DB after every client write, if recording
+
+    def record(self) -> list[bytes]:
+        """From now on keep a copy of the DB after every write a client makes.
+
+        The copy is taken before the client gets its answer, so the list holds
+        every state a PLC program could ever see between two writes.
+        """
+        self.history = []
+        return self.history
 
     def start(self, fresh: bool = True) -> S7Plc:
         """Start serving (again); ``fresh``: with a zeroed DB, as a restarted PLC."""
@@ -256,11 +267,16 @@ class S7Plc(_Peer):
             self.memory = bytearray(self.regmap.size)
         server = Server(log=False)
         server.register_area(SrvArea.DB, self.db, self.memory)
+        server.set_events_callback(self._on_event)
         server.start_to(self.host, self.port)
         if self.port == 0 and server.server_socket is not None:
             self.port = int(server.server_socket.getsockname()[1])
         self.server = server
         return self
+
+    def _on_event(self, event: SrvEvent) -> None:
+        if self.history is not None and event.EvtCode == EVC_DATA_WRITE:
+            self.history.append(bytes(self.memory))
 
     def stop(self) -> None:
         if self.server is not None:

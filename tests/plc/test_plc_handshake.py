@@ -266,3 +266,17 @@ def test_a_map_without_the_optional_fields_still_works() -> None:
     h.ready()
     answer(h, 1)
     assert merged(h.update(Request(job_id=1, picked=1), 2.0)) == {}
+
+
+def test_an_unencodable_result_leaves_the_state_unchanged(hs: Handshake) -> None:
+    from dataclasses import replace
+
+    from edge.errors import PlcValueError
+
+    accept(hs, 1)
+    bad = block()
+    bad = replace(bad, slots=(replace(bad.slots[0], x=1e12), *bad.slots[1:]))
+    with pytest.raises(PlcValueError, match=r"parcels\[0\].x"):
+        hs.publish(1, bad, 1.0)
+    assert hs.busy_job == 1 and hs.result_seq == 0
+    assert merged(hs.answer_fault(1, 272, 1.1))["reason_code"] == 272

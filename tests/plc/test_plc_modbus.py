@@ -23,6 +23,7 @@ from edge.plc.codes import RequestError, SlotStatus, StateCode, VerdictCode
 from edge.plc.config import PlcConfig
 from edge.plc.doc import map_markdown
 from edge.plc.handshake import PickedReport, PlcBack, PlcLost, TriggerRequest
+from edge.plc.link import PlcLink
 from edge.plc.modbus import ModbusServerLink
 from edge.plc.regmap import RegisterMap
 from edge.plc.robot import ModbusRobot, RobotError
@@ -50,6 +51,7 @@ def link_with(modbus_map: RegisterMap) -> Iterator:  # type: ignore[type-arg]
 
 
 def test_robot_cycle_trigger_result_picked(cell: Cell, robot: ModbusRobot) -> None:
+    assert isinstance(cell.link, PlcLink)
     result = robot.request(1)
     block = result.block
     assert (result.job_id, result.seq) == (1, 1)
@@ -294,8 +296,7 @@ def test_torn_reads_are_always_detected_through_result_seq(
                     continue
                 stamps = {values[f"parcels[{i}].x"] for i in range(20)}
                 stamps.add(float(str(values["pallet_id"]).removeprefix("TORN-")))
-                consistent = (after["result_job_id"], after["result_seq"]) == (
-                    values["result_job_id"], values["result_seq"])
+                consistent = after["result_seq"] == values["result_seq"]  # seq alone
                 if len(stamps) > 1:
                     mixed += 1
                     assert not consistent, f"a mix passed the result_seq check: {stamps}"

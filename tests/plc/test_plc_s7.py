@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 
@@ -109,42 +108,30 @@ def test_heartbeat_stops_when_the_cycle_stops(s7_cell: Cell, s7_plc: S7Plc) -> N
         assert s7_plc.read("heartbeat") == frozen
 
 
-def test_every_plc_copy_is_one_result_or_marked_invalid(s7_link: S7ClientLink, s7_plc: S7Plc,
-                                                        s7_map: RegisterMap) -> None:
-    """Block and header are separate DB writes: a PLC copy between them shows job id 0."""
-    def answer(job: int) -> Detection:
+def test_every_db_state_between_writes_is_one_result_or_marked_invalid(
+        s7_link: S7ClientLink, s7_plc: S7Plc, s7_map: RegisterMap) -> None:
+    """Block and header are separate DB writes: every state in between shows job id 0."""
+    def answer(job: int) -> Detection:  # every value of result k says k
         parcels = tuple(ParcelResult(f"P{i}", True, True, float(job), 10.0 * i, 900.0, 0.0)
                         for i in range(20))
         return Detection(f"S7-{job}", Verdict.OK, (), parcels)
 
     cell = Cell(s7_link, answer=answer).start()
-    cell.wait_event(PlcBack)
-    stop = threading.Event()
-
-    def writer() -> None:
-        job = 1
-        while not stop.is_set():
-            s7_plc.request(job)
-            job += 1
-
-    thread = threading.Thread(target=writer, daemon=True)
-    thread.start()
-    valid = invalid = 0
     try:
-        deadline = time.monotonic() + 10.0
-        while (valid < 20 or invalid < 3) and time.monotonic() < deadline:
-            image = s7_plc.read_image()
-            job = decode(image, s7_map["result_job_id"])
-            if job == 0:
-                invalid += 1
-                continue
-            stamps = {decode(image, s7_map[f"parcels[{i}].x"]) for i in range(20)}
-            assert stamps == {float(job)}, (job, stamps)
-            assert decode(image, s7_map["pallet_id"]) == f"S7-{job}"
-            valid += 1
-            time.sleep(0.001)
+        cell.wait_event(PlcBack)
+        history = s7_plc.record()
+        for job in range(1, 6):
+            s7_plc.request(job)
     finally:
-        stop.set()
-        thread.join(10.0)
         cell.close()
-    assert valid >= 20 and invalid >= 3, (valid, invalid)
+    valid = invalid = 0
+    for image in list(history):
+        job = decode(image, s7_map["result_job_id"])
+        if job == 0:
+            invalid += 1
+            continue
+        stamps = {decode(image, s7_map[f"parcels[{i}].x"]) for i in range(20)}
+        assert stamps == {float(job)}, (job, stamps)
+        assert decode(image, s7_map["pallet_id"]) == f"S7-{job}"
+        valid += 1
+    assert valid >= 5 and invalid >= 5, (valid, invalid)
