@@ -37,7 +37,6 @@ from edge.plc.codes import InterfaceCode, StateCode, fault_code
 from edge.plc.config import PlcConfig
 from edge.plc.handshake import (
     Handshake,
-    PlcBack,
     PlcEvent,
     PlcLost,
     Request,
@@ -297,4 +296,3 @@ BACKENDS: dict[str, Callable[[RegisterMap, PlcConfig], RegisterLink]] = {
     "s7": _s7,
 }
 
-__all__ = ["BACKENDS", "PlcBack", "PlcLink", "PlcLost", "RegisterLink", "open_link"]
