@@ -57,7 +57,7 @@ Text version, for the PLC program:
    A request is `trigger` = 1 with a `job_id` the appliance has not yet seen with
    the trigger: normally a rising edge; a new `job_id` written while `trigger` is
    still 1 also counts (so a drop to 0 that fell between two of its reads does
-   not lose the request).
+   not lose the request): write the next `job_id` only after dropping `trigger`.
 3. Wait until `result_job_id` = `job_id` (about 1 s; give up after your own timeout).
    While busy, `state` = 2 and `verdict` = 0.
 4. Read the result: the header (`result_job_id`, `result_seq`) with the first read,

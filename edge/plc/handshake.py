@@ -178,7 +178,7 @@ class Handshake:
         self.last_request = Request()  # the PLC's fields as last seen
         self._busy_since = 0.0
         self._last_job = 0  # the last request's job id (accepted or answered)
-        self._edge_job = 0  # job_id at the last rising edge of trigger
+        self._edge_job = 0  # job_id of the last request seen with trigger high
         self._trigger = False
         self._reset = False
         self._answered_at: float | None = None  # answer written while trigger was high

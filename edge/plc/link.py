@@ -32,7 +32,7 @@ from typing import Protocol, runtime_checkable
 
 from edge.errors import ConfigError, EdgeError, FaultCode, PlcValueError
 from edge.plc.block import result_block
-from edge.plc.codec import decode_fields, encode_values, spans
+from edge.plc.codec import decode_fields, encode_into, encode_values, spans
 from edge.plc.codes import InterfaceCode, StateCode, fault_code
 from edge.plc.config import PlcConfig
 from edge.plc.handshake import (
@@ -45,7 +45,7 @@ from edge.plc.handshake import (
     Timeouts,
     request_from_values,
 )
-from edge.plc.regmap import RegisterMap, load_map
+from edge.plc.regmap import HEADER_FIELDS, RegisterMap, load_map
 from edge.result import Detection
 
 logger = logging.getLogger(__name__)
@@ -244,11 +244,18 @@ class RegisterLink:
             self._write(groups)
 
     def _full_image(self) -> list[SpanGroup]:
-        """Every appliance-owned byte, the result header last (after a (re)connect)."""
+        """Every appliance-owned byte for a (re)connect, in the order of an answer:
+        ``result_job_id`` = 0 first (whatever the PLC's DB held is then not a
+        result), everything else, the result header last."""
         owned = self.regmap.owned_by_appliance()
-        header = [f for f in owned if f.name in ("result_job_id", "result_seq")]
+        header = [f for f in owned if f.name in HEADER_FIELDS]
         body = [f for f in owned if f not in header]
-        return [[(a, bytes(self._image[a:b])) for a, b in spans(part)] for part in (body, header)]
+        invalid = bytearray(self._image)
+        job = self.regmap["result_job_id"]
+        encode_into(invalid, job, 0)
+        return [[(job.byte_offset, bytes(invalid[job.byte_offset:job.end]))],
+                *([(a, bytes(self._image[a:b])) for a, b in spans(part)]
+                  for part in (body, header))]
 
     def _peer_events(self) -> list[PlcEvent]:
         return []
