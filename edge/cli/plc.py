@@ -6,7 +6,6 @@ import argparse
 import dataclasses
 import json
 import signal
-import sys
 import threading
 from pathlib import Path
 from typing import Any
@@ -107,13 +106,8 @@ def cmd_plc_serve(args: argparse.Namespace) -> int:
     link = open_link(config, regmap)
     try:
         link.start()
-        if regmap.protocol == "modbus":
-            host, port = link.address  # type: ignore[attr-defined]
-            where = f"Modbus TCP server on {host}:{port}, unit id {link.unit_id}"  # type: ignore[attr-defined]
-        else:
-            where = f"S7 client of {link.peer}, DB{link.db}"  # type: ignore[attr-defined]
-        _say(f"edge plc-serve: {where}, map {args.map}; serving {len(detections)} result(s) "
-             f"from {args.result}; Ctrl-C stops")
+        _say(f"edge plc-serve: {link.describe()}, map {args.map}; serving "
+             f"{len(detections)} result(s) from {args.result}; Ctrl-C stops")
         answered = serve_fixed(link, detections, busy_s=args.busy_ms / 1000.0,
                                duration_s=args.duration, stop=stop, report=_say)
     finally:
@@ -126,4 +120,3 @@ def cmd_plc_serve(args: argparse.Namespace) -> int:
 
 def _say(line: str) -> None:
     print(line, flush=True)
-    sys.stdout.flush()

@@ -257,6 +257,10 @@ class RegisterLink:
                 *([(a, bytes(self._image[a:b])) for a, b in spans(part)]
                   for part in (body, header))]
 
+    def describe(self) -> str:
+        """Where the link talks, for people (log lines, ``edge plc-serve``)."""
+        return type(self).__name__
+
     def _peer_events(self) -> list[PlcEvent]:
         return []
 

@@ -89,6 +89,9 @@ class ModbusServerLink(RegisterLink):
         """(host, port) the server listens on (the real port when configured as 0)."""
         return self.config.bind_host, self.port
 
+    def describe(self) -> str:
+        return f"Modbus TCP server on {self.config.bind_host}:{self.port}, unit id {self.unit_id}"
+
     # ------------------------------------------------------------------ transport
 
     def _open(self) -> None:

@@ -70,6 +70,9 @@ class S7ClientLink(RegisterLink):
     def connected(self) -> bool:
         return self._connected
 
+    def describe(self) -> str:
+        return f"S7 client of {self.peer}, DB{self.db}"
+
     # ------------------------------------------------------------------ transport
 
     def _open(self) -> None:
