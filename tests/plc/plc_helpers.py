@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from edge.plc.config import PlcConfig
-from edge.plc.handshake import PickedReport, PlcEvent, TriggerRequest
+from edge.plc.handshake import FaultResetRequest, PickedReport, PlcEvent, TriggerRequest
 from edge.plc.link import RegisterLink
 from edge.plc.robot import S7Plc
 from edge.result import Detection, ParcelResult, Reason, ReasonCode, Verdict
@@ -49,6 +49,7 @@ class Cell:
     answer: Callable[[int], Detection | None] = lambda job: detection()
     events: list[PlcEvent] = field(default_factory=list)
     beating: threading.Event = field(default_factory=threading.Event)
+    recovered: threading.Event = field(default_factory=threading.Event)  # a reset clears
     stop: threading.Event = field(default_factory=threading.Event)
     thread: threading.Thread | None = None
 
@@ -68,6 +69,8 @@ class Cell:
                     det = self.answer(e.job_id)
                     if det is not None:
                         self.link.publish(e.job_id, det)
+                elif isinstance(e, FaultResetRequest) and self.recovered.is_set():
+                    self.link.clear_fault()
             if self.beating.is_set():
                 self.link.progress()
             self.stop.wait(0.005)

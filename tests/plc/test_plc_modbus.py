@@ -18,7 +18,7 @@ from plc_helpers import FAST, MODBUS_MAP, Cell, detection
 from pymodbus.client import ModbusTcpClient
 from pymodbus.client.mixin import ModbusClientMixin
 
-from edge.errors import PlcInitError
+from edge.errors import FaultCode, PlcInitError
 from edge.plc.codes import RequestError, SlotStatus, StateCode, VerdictCode
 from edge.plc.config import PlcConfig
 from edge.plc.doc import map_markdown
@@ -233,6 +233,21 @@ def test_trigger_held_forever(link_with, modbus_map: RegisterMap) -> None:  # ty
             assert robot.request(3).job_id == 3
     finally:
         cell.close()
+
+
+def test_fault_answers_requests_until_reset_and_recovery(cell: Cell, robot: ModbusRobot) -> None:
+    cell.link.fault(FaultCode.CAMERA_LOST)
+    robot.wait_for(["state", "fault_code"], lambda v: v["state"] == StateCode.FAULT, 5.0, "fault")
+    assert robot.read("fault_code") == 211
+    block = robot.request(1).block
+    assert (block.verdict, block.reason_code, block.slots) == (VerdictCode.FAULT, 211, ())
+    with pytest.raises(RobotError, match="state != fault"):
+        robot.fault_reset(timeout=0.5)  # the cause is still there: it stays faulted
+    _until(lambda: not cell.link.last_request.fault_reset)  # the release was seen
+    cell.recovered.set()
+    assert robot.fault_reset() == StateCode.READY
+    assert robot.read("fault_code") == 0
+    assert robot.request(2).block.verdict is VerdictCode.OK
 
 
 def test_heartbeat_stops_within_2_s_when_the_cycle_stops(cell: Cell, robot: ModbusRobot) -> None:
