@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "edge.cli.camera",
     "edge.cli.rfid",
     "edge.cli.models",
+    "edge.cli.plc",
 )
 
 EXIT_ERROR = 2
