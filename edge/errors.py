@@ -177,6 +177,8 @@ class BadTagIdError(RfidError):
     """A tag was read whose ID does not look like a pallet tag (the ID pattern)."""
 
     fault = FaultCode.RFID_BAD_ID
+
+
 class PlcError(DeviceError):
     """The PLC link failed: the peer went away, a request to it failed or timed out."""
 

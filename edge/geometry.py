@@ -184,7 +184,8 @@ def ray_boxes(
     yaw: ArrayLike,
     z_lo: ArrayLike,
     z_hi: ArrayLike,
-) -> tuple[FloatArray, NDArray[np.intp]]:
+    with_axis: bool = True,
+) -> tuple[FloatArray, NDArray[np.intp] | None]:
     """Entry distance of rays into upright boxes (slab method).
 
     Parameters
@@ -198,7 +199,8 @@ def ray_boxes(
     -------
     t : (B, M) distance to where each ray enters each box (inf: it misses,
         or starts inside); axis : (B, M) which face it enters through
-        (0, 1: the box's x or y sides, 2: top or bottom).
+        (0, 1: the box's x or y sides, 2: top or bottom); None unless
+        ``with_axis``.
     """
     o = np.asarray(origin, dtype=float)
     d = np.asarray(dirs, dtype=float)
@@ -222,8 +224,8 @@ def ray_boxes(
             inside = (oa >= lo) & (oa <= hi)
             near.append(np.where(da == 0, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2)))
             far.append(np.where(da == 0, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2)))
-    near_all = np.stack(near)
-    t_near = near_all.max(axis=0)
+    t_near = np.maximum(np.maximum(near[0], near[1]), near[2])
     t_far = np.minimum(np.minimum(far[0], far[1]), far[2])
     hit = (t_near <= t_far) & (t_near > 0)
-    return np.where(hit, t_near, np.inf), np.argmax(near_all, axis=0)
+    axis = np.argmax(np.stack(near), axis=0) if with_axis else None
+    return np.where(hit, t_near, np.inf), axis

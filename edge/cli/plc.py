@@ -27,23 +27,43 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("map", type=Path, help="register map (.yaml), e.g. plc_maps/modbus.yaml")
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--json", action="store_true", help="the flattened map as JSON")
-    fmt.add_argument("--markdown", action="store_true",
-                     help="the table for the PLC programmer, codes and handshake (default)")
+    fmt.add_argument(
+        "--markdown",
+        action="store_true",
+        help="the table for the PLC programmer, codes and handshake (default)",
+    )
     p.set_defaults(func=cmd_plc_map)
 
     s = sub.add_parser("plc-serve", help="commissioning: serve a fixed result to the PLC")
     s.add_argument("--map", required=True, type=Path, help="register map (.yaml)")
-    s.add_argument("--result", required=True, type=Path,
-                   help="result JSON of 'edge detect --json' (several lines: served in turn)")
-    s.add_argument("--host", default="127.0.0.1",
-                   help="modbus: address to listen on; s7: the PLC's address (default 127.0.0.1)")
-    s.add_argument("--port", type=int,
-                   help="modbus: port to listen on (default 502, 0 = any free port); "
-                        "s7: the PLC's port (default 102)")
-    s.add_argument("--config", type=Path,
-                   help="configuration file: its 'plc' section (calibration, timeouts, rack/slot)")
-    s.add_argument("--busy-ms", type=float, default=200.0,
-                   help="time between a trigger and its answer (default 200)")
+    s.add_argument(
+        "--result",
+        required=True,
+        type=Path,
+        help="result JSON of 'edge detect --json' (several lines: served in turn)",
+    )
+    s.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="modbus: address to listen on; s7: the PLC's address (default 127.0.0.1)",
+    )
+    s.add_argument(
+        "--port",
+        type=int,
+        help="modbus: port to listen on (default 502, 0 = any free port); "
+        "s7: the PLC's port (default 102)",
+    )
+    s.add_argument(
+        "--config",
+        type=Path,
+        help="configuration file: its 'plc' section (calibration, timeouts, rack/slot)",
+    )
+    s.add_argument(
+        "--busy-ms",
+        type=float,
+        default=200.0,
+        help="time between a trigger and its answer (default 200)",
+    )
     s.add_argument("--duration", type=float, help="stop after this many seconds (default: never)")
     s.set_defaults(func=cmd_plc_serve)
 
@@ -88,8 +108,11 @@ def serve_config(args: argparse.Namespace, protocol: Protocol) -> PlcConfig:
         section.setdefault("s7_host", args.host)
         base = build(PlcConfig, section, str(args.config), "plc")
     port = DEFAULT_PORTS[protocol] if args.port is None else args.port
-    where: dict[str, Any] = ({"bind_host": args.host, "port": port} if protocol == "modbus"
-                             else {"s7_host": args.host, "s7_port": port})
+    where: dict[str, Any] = (
+        {"bind_host": args.host, "port": port}
+        if protocol == "modbus"
+        else {"s7_host": args.host, "s7_port": port}
+    )
     try:
         return dataclasses.replace(base, protocol=protocol, map=str(args.map), **where)
     except ValueError as err:
@@ -101,15 +124,24 @@ def cmd_plc_serve(args: argparse.Namespace) -> int:
     detections = load_results(args.result)
     config = serve_config(args, regmap.protocol)
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {
+        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
     link = open_link(config, regmap)
     try:
         link.start()
-        _say(f"edge plc-serve: {link.describe()}, map {args.map}; serving "
-             f"{len(detections)} result(s) from {args.result}; Ctrl-C stops")
-        answered = serve_fixed(link, detections, busy_s=args.busy_ms / 1000.0,
-                               duration_s=args.duration, stop=stop, report=_say)
+        _say(
+            f"edge plc-serve: {link.describe()}, map {args.map}; serving "
+            f"{len(detections)} result(s) from {args.result}; Ctrl-C stops"
+        )
+        answered = serve_fixed(
+            link,
+            detections,
+            busy_s=args.busy_ms / 1000.0,
+            duration_s=args.duration,
+            stop=stop,
+            report=_say,
+        )
     finally:
         link.close()
         for sig, handler in previous.items():

@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from edge.detection.params import FineParams
 from edge.detection.preprocess import GroundCloud
 from edge.detection.support import ModelGeometry
-from edge.geometry import FloatArray, points_in_rects, rect_penetration, segments_hit_rect
+from edge.geometry import FloatArray, rect_penetration, segments_hit_rect, to_local
 
 # Rays must cross an occluding box by this much to count as blocked (mm).
 OCCLUSION_SHRINK_MM = 2.0
@@ -181,7 +181,11 @@ def fine_fit(
     start_c, start_y = centers[idx].copy(), yaws[idx].copy()
     half = geom.half[idx]
 
-    bands = [np.flatnonzero(np.abs(pts[:, 2] - geom.tops[i]) <= phi_c) for i in idx]
+    by_height: dict[float, NDArray[np.intp]] = {}
+    for i in idx:  # faces at one height share one band of points
+        if geom.tops[i] not in by_height:
+            by_height[geom.tops[i]] = np.flatnonzero(np.abs(pts[:, 2] - geom.tops[i]) <= phi_c)
+    bands = [by_height[geom.tops[i]] for i in idx]
     radius = np.hypot(half[:, 0], half[:, 1])
 
     # Vertical overlap decides which pairs can collide at all.
@@ -282,9 +286,21 @@ def fine_fit(
         new_c[idx] = cc[np.arange(len(idx)), best]
         new_y[idx] = cy[np.arange(len(idx)), best]
         moved = best != 0
-        if moved.any():
+        # Only parcels that moved together can have moved into each other.
+        together = can_collide[moved][:, np.isin(others, idx[moved])]
+        if together.any():
             _undo_collisions(
-                new_c, new_y, centers, yaws, idx, others, moved, can_collide, geom, params
+                new_c,
+                new_y,
+                centers,
+                yaws,
+                depth[:, 0, :],
+                idx,
+                others,
+                moved,
+                can_collide,
+                geom,
+                params,
             )
         centers, yaws = new_c, new_y
         tau *= params.tau_factor
@@ -353,18 +369,23 @@ def _gather(
     neighbour's face (shrunk by ``shrink``): those belong to the neighbour,
     and counting them would let a face sit on the neighbour's points.
     """
+    # Faces at one height share their band: its points go into every face's frame once.
+    per_band: dict[int, tuple[NDArray[np.intp], FloatArray]] = {}
     lists = []
     for k, (i, band) in enumerate(zip(idx, bands, strict=True)):
-        local = _local(pts[band, :2], centers[i], yaws[i])
-        gap = np.abs(local) - half[i]
-        edge = np.abs(gap.max(axis=1))  # distance to the outline (a lower bound outside)
-        keep = edge <= bound
-        near = neighbours[k]
-        if near.size:
-            taken = points_in_rects(
-                pts[band, :2], centers[near], 2 * half[near], yaws[near], margin=-shrink
-            ).any(axis=0)
-            keep &= ~taken
+        if id(band) not in per_band:
+            faces = np.unique(np.concatenate([neighbours[k], idx[[b is band for b in bands]]]))
+            gap = (
+                np.abs(to_local(pts[band, :2], centers[faces], yaws[faces])) - half[faces][:, None]
+            )
+            per_band[id(band)] = faces, gap.max(axis=2)  # > 0 outside, < 0 inside (F, N)
+        faces, gap = per_band[id(band)]
+        own = gap[np.searchsorted(faces, i)]
+        # |gap| is the distance to the outline inside the face and a lower bound of it outside.
+        keep = np.abs(own) <= bound
+        near = np.isin(faces, neighbours[k])
+        if near.any():
+            keep &= ~(gap[near] < -shrink).any(axis=0)
         lists.append(band[keep])
     width = max(1, max(len(p) for p in lists))
     sel = np.zeros((len(bands), width), dtype=int)
@@ -389,6 +410,7 @@ def _undo_collisions(
     new_y: FloatArray,
     old_c: FloatArray,
     old_y: FloatArray,
+    before: FloatArray,
     idx: NDArray[np.intp],
     others: NDArray[np.intp],
     moved: NDArray[np.bool_],
@@ -399,16 +421,8 @@ def _undo_collisions(
     """Parcels that moved in the same iteration into each other go back (in place).
 
     As for single moves, a pair may not end up deeper in each other than the
-    tolerance or than they were before.
+    tolerance or than they were ``before`` (R, blockers) the iteration.
     """
-    before = rect_penetration(
-        old_c[idx][:, None],
-        2 * geom.half[idx][:, None],
-        old_y[idx][:, None],
-        old_c[others][None],
-        2 * geom.half[others][None],
-        old_y[others][None],
-    )
     limit = np.maximum(before, params.contact_tolerance_mm)
     for _ in range(len(idx)):
         depth = rect_penetration(

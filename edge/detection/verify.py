@@ -69,7 +69,7 @@ def height_above_model(
     z_lo = np.append(geom.bases[idx], 0.0)
     z_hi = np.append(geom.tops[idx], geom.deck_height)
     rays = cloud.rays
-    t, _ = ray_boxes(cloud.camera, rays, box_c, box_h, box_y, z_lo, z_hi)
+    t, _ = ray_boxes(cloud.camera, rays, box_c, box_h, box_y, z_lo, z_hi, with_axis=False)
     with np.errstate(divide="ignore"):
         t_floor = np.where(rays[:, 2] < 0, -cloud.camera[2] / rays[:, 2], np.inf)
     expected = np.minimum(t.min(axis=0), t_floor).reshape(cloud.shape)

@@ -114,8 +114,9 @@ def result_block(detection: Detection, cal: CellCalibration, slot_count: int) ->
         if not p.visible:
             continue
         if ok and not p.present:
-            raise PlcValueError(f"pallet {detection.pallet_id}: verdict OK but visible parcel "
-                                f"{p.id} was not found")
+            raise PlcValueError(
+                f"pallet {detection.pallet_id}: verdict OK but visible parcel {p.id} was not found"
+            )
         status = (SlotStatus.PICK if ok else SlotStatus.FOUND) if p.present else SlotStatus.MISSING
         x, y, z, yaw = to_robot(p, cal)
         candidates.append(Slot(index[p.id], p.id, status, x, y, z, yaw))
@@ -129,8 +130,14 @@ def result_block(detection: Detection, cal: CellCalibration, slot_count: int) ->
         code = reason_code(first.code)
         parcel = index.get(first.parcel, 0) if first.parcel is not None else 0
     verdict = VerdictCode.OK if ok else VerdictCode.NOK
-    return ResultBlock(verdict, code, parcel, detection.pallet_id, tuple(ordered[:slot_count]),
-                       max(0, len(ordered) - slot_count))
+    return ResultBlock(
+        verdict,
+        code,
+        parcel,
+        detection.pallet_id,
+        tuple(ordered[:slot_count]),
+        max(0, len(ordered) - slot_count),
+    )
 
 
 def pick_order(slots: list[Slot]) -> list[Slot]:
@@ -150,8 +157,18 @@ def decode_block(values: Mapping[str, Value], slot_count: int) -> ResultBlock:
     slots = []
     for i in range(min(int(values["parcel_count"]), slot_count)):
         status = SlotStatus(int(values[f"parcels[{i}].status"]))
-        slots.append(Slot(int(values[f"parcels[{i}].index"]), "", status,
-                          *(float(values[f"parcels[{i}].{a}"]) for a in ("x", "y", "z", "yaw"))))
-    return ResultBlock(VerdictCode(int(values["verdict"])), int(values["reason_code"]),
-                       int(values.get("reason_parcel", 0)), str(values.get("pallet_id", "")),
-                       tuple(slots))
+        slots.append(
+            Slot(
+                int(values[f"parcels[{i}].index"]),
+                "",
+                status,
+                *(float(values[f"parcels[{i}].{a}"]) for a in ("x", "y", "z", "yaw")),
+            )
+        )
+    return ResultBlock(
+        VerdictCode(int(values["verdict"])),
+        int(values["reason_code"]),
+        int(values.get("reason_parcel", 0)),
+        str(values.get("pallet_id", "")),
+        tuple(slots),
+    )

@@ -66,8 +66,10 @@ def to_raw(f: Field, value: Value) -> Value:
     n = round_half_away(exact / Decimal(repr(f.scale)))
     lo, hi, _ = INTEGER_TYPES[f.type]
     if not lo <= n <= hi:
-        raise PlcValueError(f"{f.name}: {value!r} {f.unit} is raw {n}, outside the {f.type} "
-                            f"range [{lo}, {hi}] at scale {f.scale}")
+        raise PlcValueError(
+            f"{f.name}: {value!r} {f.unit} is raw {n}, outside the {f.type} "
+            f"range [{lo}, {hi}] at scale {f.scale}"
+        )
     return n
 
 
@@ -85,7 +87,7 @@ def encode_into(image: bytearray, f: Field, value: Value) -> None:
     raw = to_raw(f, value)
     if f.type == "bool":
         if f.bit is None:  # Modbus: a register holding 0 or 1
-            image[f.byte_offset:f.end] = (1 if raw else 0).to_bytes(2, "big")
+            image[f.byte_offset : f.end] = (1 if raw else 0).to_bytes(2, "big")
         elif raw:
             image[f.byte_offset] |= 1 << f.bit
         else:
@@ -95,7 +97,7 @@ def encode_into(image: bytearray, f: Field, value: Value) -> None:
         data = str(raw).encode("ascii").ljust(f.size, b"\x00")
     else:
         data = _swap_words(f, struct.pack(_STRUCT[f.type], raw))
-    image[f.byte_offset:f.end] = data
+    image[f.byte_offset : f.end] = data
 
 
 def decode(image: bytes | bytearray, f: Field) -> Value:
@@ -104,7 +106,7 @@ def decode(image: bytes | bytearray, f: Field) -> Value:
     A Modbus ``bool`` register holding anything but 0 or 1 raises
     :class:`PlcValueError`: the PLC must write 0 or 1.
     """
-    data = bytes(image[f.byte_offset:f.end])
+    data = bytes(image[f.byte_offset : f.end])
     if len(data) != f.size:
         raise PlcValueError(f"{f.name}: the image ends before the field")
     if f.type == "bool":
@@ -120,8 +122,9 @@ def decode(image: bytes | bytearray, f: Field) -> Value:
     return from_raw(f, raw)
 
 
-def encode_values(regmap: RegisterMap, values: Mapping[str, Value],
-                  image: bytearray) -> list[Field]:
+def encode_values(
+    regmap: RegisterMap, values: Mapping[str, Value], image: bytearray
+) -> list[Field]:
     """Encode several fields into ``image``; all are checked before any byte changes.
 
     Returns the fields written, in map order. Unknown names are an error (a bug).
@@ -134,8 +137,9 @@ def encode_values(regmap: RegisterMap, values: Mapping[str, Value],
     return fields
 
 
-def decode_fields(regmap: RegisterMap, image: bytes | bytearray,
-                  names: Iterable[str]) -> dict[str, Value]:
+def decode_fields(
+    regmap: RegisterMap, image: bytes | bytearray, names: Iterable[str]
+) -> dict[str, Value]:
     """Decode several fields by name."""
     return {name: decode(image, regmap[name]) for name in names}
 
@@ -155,7 +159,7 @@ def bytes_to_registers(data: bytes | bytearray) -> list[int]:
     """Big-endian 16-bit registers from an even number of bytes."""
     if len(data) % 2:
         raise ValueError("Modbus data must be a whole number of registers")
-    return [int.from_bytes(data[i:i + 2], "big") for i in range(0, len(data), 2)]
+    return [int.from_bytes(data[i : i + 2], "big") for i in range(0, len(data), 2)]
 
 
 def registers_to_bytes(registers: Iterable[int]) -> bytes:

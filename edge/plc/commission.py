@@ -23,9 +23,15 @@ logger = logging.getLogger(__name__)
 TICK_S = 0.02
 
 
-def serve_fixed(link: RegisterLink, detections: Sequence[Detection], *, busy_s: float = 0.2,
-                duration_s: float | None = None, stop: threading.Event | None = None,
-                report: Callable[[str], None] = logger.info) -> int:
+def serve_fixed(
+    link: RegisterLink,
+    detections: Sequence[Detection],
+    *,
+    busy_s: float = 0.2,
+    duration_s: float | None = None,
+    stop: threading.Event | None = None,
+    report: Callable[[str], None] = logger.info,
+) -> int:
     """Answer triggers with ``detections`` in turn until ``stop`` is set or ``duration_s`` ends.
 
     The link must be started; this marks it ready, and it calls
@@ -45,8 +51,9 @@ def serve_fixed(link: RegisterLink, detections: Sequence[Detection], *, busy_s: 
                 due[event.job_id] = time.monotonic() + busy_s
                 report(f"trigger: job {event.job_id}")
             elif isinstance(event, PickedReport):
-                report(f"picked: index {event.index} (parcel {event.parcel_id}) of job "
-                       f"{event.job_id}")
+                report(
+                    f"picked: index {event.index} (parcel {event.parcel_id}) of job {event.job_id}"
+                )
             elif isinstance(event, FaultResetRequest):
                 link.clear_fault()
                 report("fault reset")

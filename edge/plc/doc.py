@@ -19,8 +19,14 @@ from edge.plc.regmap import RegisterMap, load_map, notes
 
 PARTS = ("fields", "codes", "handshake")
 
-S7_TYPES = {"bool": "Bool", "uint16": "UInt", "int16": "Int", "uint32": "UDInt",
-            "int32": "DInt", "float32": "Real"}
+S7_TYPES = {
+    "bool": "Bool",
+    "uint16": "UInt",
+    "int16": "Int",
+    "uint32": "UDInt",
+    "int32": "DInt",
+    "float32": "Real",
+}
 
 HANDSHAKE = """\
 ### Handshake
@@ -120,61 +126,84 @@ def _fields(regmap: RegisterMap) -> str:
     s7 = regmap.protocol == "s7"
     lines = [f"### Register map: {Path(regmap.source).name}", ""]
     if s7:
-        lines.append(f"S7 data block **DB{regmap.db}**, {regmap.size} bytes, non-optimised, "
-                     "big-endian. Offsets in bytes; `DBX` bit, `DBW` 2 bytes, `DBD` 4 bytes, "
-                     "`DBB` a byte range.")
+        lines.append(
+            f"S7 data block **DB{regmap.db}**, {regmap.size} bytes, non-optimised, "
+            "big-endian. Offsets in bytes; `DBX` bit, `DBW` 2 bytes, `DBD` 4 bytes, "
+            "`DBB` a byte range."
+        )
     else:
-        order = ("high word first (`ABCD`, mbpoll `-B`)" if regmap.word_order == "big"
-                 else "low word first (`CDAB`, mbpoll default)")
-        lines.append(f"Modbus TCP, unit id **{regmap.unit_id}**, holding registers (function "
-                     "codes 3, 6, 16, 23), 0-based protocol addresses (mbpoll `-0`, or add 1 "
-                     f"for 1-based tools). 32-bit values: {order}. "
-                     "Engineering value = raw × scale.")
+        order = (
+            "high word first (`ABCD`, mbpoll `-B`)"
+            if regmap.word_order == "big"
+            else "low word first (`CDAB`, mbpoll default)"
+        )
+        lines.append(
+            f"Modbus TCP, unit id **{regmap.unit_id}**, holding registers (function "
+            "codes 3, 6, 16, 23), 0-based protocol addresses (mbpoll `-0`, or add 1 "
+            f"for 1-based tools). 32-bit values: {order}. "
+            "Engineering value = raw × scale."
+        )
     lines += [""] + [f"> {n}" for n in notes(regmap)] + ([""] if notes(regmap) else [])
     where = "Offset" if s7 else "Address"
     typ = "S7 type" if s7 else "Type"
-    lines += [f"| {where} | Field | {typ} | Scale | Unit | Access | Description |",
-              "|---|---|---|---|---|---|---|"]
+    lines += [
+        f"| {where} | Field | {typ} | Scale | Unit | Access | Description |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for f in regmap.fields:
         if s7:
-            ftype = (f"Array[0..{f.length - 1}] of Char" if f.type == "string"
-                     else S7_TYPES[f.type])
+            ftype = f"Array[0..{f.length - 1}] of Char" if f.type == "string" else S7_TYPES[f.type]
         else:
             ftype = f"string({f.length})" if f.type == "string" else f.type
-        lines.append(f"| {regmap.location(f)} | `{f.name}` | {ftype} | {f.scale:g} | {f.unit} | "
-                     f"{f.access} | {f.description} |")
-    lines += ["", "`access`: `write` = the PLC writes, `read` = the appliance writes, the PLC "
-              "reads.", ""]
+        lines.append(
+            f"| {regmap.location(f)} | `{f.name}` | {ftype} | {f.scale:g} | {f.unit} | "
+            f"{f.access} | {f.description} |"
+        )
+    lines += [
+        "",
+        "`access`: `write` = the PLC writes, `read` = the appliance writes, the PLC reads.",
+        "",
+    ]
     return "\n".join(lines)
 
 
 def _codes() -> str:
-    lines = ["### Codes", "",
-             "| `verdict` | meaning |", "|---|---|"]
+    lines = ["### Codes", "", "| `verdict` | meaning |", "|---|---|"]
     lines += [f"| {int(v)} | {v.name} |" for v in VerdictCode]
     lines += ["", "| `state` | meaning |", "|---|---|"]
     lines += [f"| {int(s)} | {s.name} |" for s in StateCode]
     lines += ["", "| `parcels[i].status` | meaning |", "|---|---|"]
-    status = {SlotStatus.EMPTY: "no parcel in this slot: ignore its pose",
-              SlotStatus.PICK: "pick: valid pose, released (only with verdict 1)",
-              SlotStatus.FOUND: "found, but the verdict is NOK: do not pick",
-              SlotStatus.MISSING: "a visible parcel of the model not found: do not pick"}
+    status = {
+        SlotStatus.EMPTY: "no parcel in this slot: ignore its pose",
+        SlotStatus.PICK: "pick: valid pose, released (only with verdict 1)",
+        SlotStatus.FOUND: "found, but the verdict is NOK: do not pick",
+        SlotStatus.MISSING: "a visible parcel of the model not found: do not pick",
+    }
     lines += [f"| {int(s)} | {s.name}: {text} |" for s, text in status.items()]
-    lines += ["", "`reason_code`, `fault_code` and `request_error` share one table: "
-              "0 none, 1–99 normal, 100–199 NOK reasons, 200–299 faults "
-              "(260–269: the PLC's request was refused).", "",
-              "| code | range | name | meaning |", "|---|---|---|---|"]
+    lines += [
+        "",
+        "`reason_code`, `fault_code` and `request_error` share one table: "
+        "0 none, 1–99 normal, 100–199 NOK reasons, 200–299 faults "
+        "(260–269: the PLC's request was refused).",
+        "",
+        "| code | range | name | meaning |",
+        "|---|---|---|---|",
+    ]
     lines += [f"| {n} | {rng} | {name} | {text} |" for n, rng, name, text in code_rows()]
     lines.append("")
     return "\n".join(lines)
 
 
-_BLOCK = re.compile(r"(<!-- BEGIN plc-map (?P<path>\S+)(?P<parts>(?: \w+)*) -->\n)"
-                    r"(?P<body>.*?)(<!-- END plc-map -->)", re.DOTALL)
+_BLOCK = re.compile(
+    r"(<!-- BEGIN plc-map (?P<path>\S+)(?P<parts>(?: \w+)*) -->\n)"
+    r"(?P<body>.*?)(<!-- END plc-map -->)",
+    re.DOTALL,
+)
 
 
-_CONFIG_BLOCK = re.compile(r"(<!-- BEGIN plc-config -->\n)(.*?)(<!-- END plc-config -->)",
-                           re.DOTALL)
+_CONFIG_BLOCK = re.compile(
+    r"(<!-- BEGIN plc-config -->\n)(.*?)(<!-- END plc-config -->)", re.DOTALL
+)
 
 
 def config_markdown() -> str:
@@ -192,6 +221,7 @@ def config_markdown() -> str:
 
 def render_doc(text: str, root: Path) -> str:
     """``text`` with every generated block replaced by the current generator output."""
+
     def fill(m: re.Match[str]) -> str:
         parts = m.group("parts").split() or list(PARTS)
         body = map_markdown(load_map(root / m.group("path")), parts)

@@ -128,8 +128,16 @@ class PlcBack:
     detail: str
 
 
-PlcEvent = (TriggerRequest | TriggerDropped | PickedReport | FaultResetRequest | RequestRefused
-            | JobTimedOut | PlcLost | PlcBack)
+PlcEvent = (
+    TriggerRequest
+    | TriggerDropped
+    | PickedReport
+    | FaultResetRequest
+    | RequestRefused
+    | JobTimedOut
+    | PlcLost
+    | PlcBack
+)
 
 
 @dataclass(frozen=True)
@@ -157,8 +165,9 @@ class _Pending:
 
     def step(self, regmap: RegisterMap) -> Step:
         groups = [*self.writes, self.status] if self.status else self.writes
-        mapped = tuple(g for g in ({k: v for k, v in w.items() if k in regmap} for w in groups)
-                       if g)
+        mapped = tuple(
+            g for g in ({k: v for k, v in w.items() if k in regmap} for w in groups) if g
+        )
         return Step(tuple(self.events), mapped)
 
 
@@ -196,8 +205,11 @@ class Handshake:
         p = _Pending()
         block = ResultBlock(VerdictCode.NONE, 0).values(self.regmap)
         p.writes += [{"result_job_id": 0}, {**block, "cycle_time_ms": 0}]
-        p.status = self._status() | {"result_job_id": self.result_job_id,
-                                     "result_seq": self.result_seq, "picked_ack": 0}
+        p.status = self._status() | {
+            "result_job_id": self.result_job_id,
+            "result_seq": self.result_seq,
+            "picked_ack": 0,
+        }
         return p.step(self.regmap)
 
     def ready(self) -> Step:
@@ -274,12 +286,16 @@ class Handshake:
         if picked == 0:
             p.status["picked_ack"] = 0
         elif picked in self._removed:
-            self._refuse(p, RequestError.PICKED_TWICE,
-                         f"picked {picked}: parcel already reported as removed")
+            self._refuse(
+                p, RequestError.PICKED_TWICE, f"picked {picked}: parcel already reported as removed"
+            )
         elif picked not in self._pickable:
             known = sorted(self._pickable) or "none"
-            self._refuse(p, RequestError.PICKED_UNKNOWN,
-                         f"picked {picked}: not a PICK slot of the last result (PICK: {known})")
+            self._refuse(
+                p,
+                RequestError.PICKED_UNKNOWN,
+                f"picked {picked}: not a PICK slot of the last result (PICK: {known})",
+            )
         else:
             self._removed.add(picked)
             p.events.append(PickedReport(self._pick_job, picked, self._pickable[picked]))
@@ -301,25 +317,41 @@ class Handshake:
                 p.events.append(TriggerDropped(self.busy_job))
             if self.request_error in (RequestError.TRIGGER_HELD, RequestError.JOB_ID_CHANGED):
                 self._set_error(p, 0)
-        elif (req.trigger and self._answered_at is not None and not self._held_reported
-              and now - self._answered_at > self.timeouts.trigger_hold_s):
+        elif (
+            req.trigger
+            and self._answered_at is not None
+            and not self._held_reported
+            and now - self._answered_at > self.timeouts.trigger_hold_s
+        ):
             self._held_reported = True
-            self._refuse(p, RequestError.TRIGGER_HELD,
-                         f"trigger still high {self.timeouts.trigger_hold_s:g} s after "
-                         f"answering job {self._last_job}")
+            self._refuse(
+                p,
+                RequestError.TRIGGER_HELD,
+                f"trigger still high {self.timeouts.trigger_hold_s:g} s after "
+                f"answering job {self._last_job}",
+            )
 
     def _on_request(self, p: _Pending, job: int, rising: bool, now: float) -> None:
         if job == 0:
             self._refuse(p, RequestError.JOB_ID_ZERO, "trigger raised with job_id 0")
         elif self.busy_job is not None and rising:
-            self._refuse(p, RequestError.TRIGGER_WHILE_BUSY,
-                         f"trigger raised for job {job} while job {self.busy_job} runs")
+            self._refuse(
+                p,
+                RequestError.TRIGGER_WHILE_BUSY,
+                f"trigger raised for job {job} while job {self.busy_job} runs",
+            )
         elif self.busy_job is not None:
-            self._refuse(p, RequestError.JOB_ID_CHANGED,
-                         f"job_id changed to {job} while job {self.busy_job} runs")
+            self._refuse(
+                p,
+                RequestError.JOB_ID_CHANGED,
+                f"job_id changed to {job} while job {self.busy_job} runs",
+            )
         elif job == self._last_job:
-            self._refuse(p, RequestError.JOB_ID_REPEATED,
-                         f"trigger raised again with job_id {job}: use a new job id")
+            self._refuse(
+                p,
+                RequestError.JOB_ID_REPEATED,
+                f"trigger raised again with job_id {job}: use a new job id",
+            )
             self.result_job_id = 0
             p.writes.append({"result_job_id": 0, "verdict": int(VerdictCode.NONE)})
         elif self.state is StateCode.STARTING:
@@ -364,9 +396,11 @@ class Handshake:
         self._removed = set()
         self._pick_job = job
         self._answered_at = now if self._trigger else None
-        p.writes += [{"result_job_id": 0}, values,
-                     {"result_job_id": job, "result_seq": self.result_seq,
-                      "state": int(self.state)}]
+        p.writes += [
+            {"result_job_id": 0},
+            values,
+            {"result_job_id": job, "result_seq": self.result_seq, "state": int(self.state)},
+        ]
 
     def _refuse(self, p: _Pending, error: RequestError, detail: str) -> None:
         p.events.append(RequestRefused(error, detail))
@@ -378,11 +412,19 @@ class Handshake:
             p.status["request_error"] = code
 
     def _status(self) -> dict[str, Value]:
-        return {"heartbeat": self.heartbeat, "state": int(self.state),
-                "fault_code": self.fault_code, "request_error": self.request_error}
+        return {
+            "heartbeat": self.heartbeat,
+            "state": int(self.state),
+            "fault_code": self.fault_code,
+            "request_error": self.request_error,
+        }
 
 
 def request_from_values(values: Mapping[str, Value]) -> Request:
     """A :class:`Request` from decoded PLC-owned fields (``fault_reset`` is optional)."""
-    return Request(bool(values["trigger"]), int(values["job_id"]), int(values["picked"]),
-                   bool(values.get("fault_reset", False)))
+    return Request(
+        bool(values["trigger"]),
+        int(values["job_id"]),
+        int(values["picked"]),
+        bool(values.get("fault_reset", False)),
+    )

@@ -104,13 +104,16 @@ class RegisterLink:
     ``_peer_events``.
     """
 
-    def __init__(self, regmap: RegisterMap, config: PlcConfig,
-                 clock: Clock = time.monotonic) -> None:
+    def __init__(
+        self, regmap: RegisterMap, config: PlcConfig, clock: Clock = time.monotonic
+    ) -> None:
         self.regmap = regmap
         self.config = config
         self._clock = clock
-        self._hs = Handshake(regmap, Timeouts(config.result_timeout_s, config.trigger_hold_s,
-                                              config.heartbeat_period_s))
+        self._hs = Handshake(
+            regmap,
+            Timeouts(config.result_timeout_s, config.trigger_hold_s, config.heartbeat_period_s),
+        )
         self._image = bytearray(regmap.size)  # the appliance's view of every field
         self._request_spans = spans(regmap.owned_by_plc())
         self._request_names = [f.name for f in regmap.owned_by_plc()]
@@ -206,13 +209,20 @@ class RegisterLink:
                 step = self._hs.publish(job_id, block, self._clock())
             except PlcValueError as err:
                 logger.error("PLC: result for job %d not sent: %s", job_id, err)
-                self._apply(self._hs.answer_fault(job_id, int(InterfaceCode.RESULT_UNENCODABLE),
-                                                  self._clock()))
+                self._apply(
+                    self._hs.answer_fault(
+                        job_id, int(InterfaceCode.RESULT_UNENCODABLE), self._clock()
+                    )
+                )
                 raise
             if block.left_out:
-                logger.warning("PLC: job %d: %d visible parcels beyond the map's %d slots are "
-                               "left for the next request", job_id, block.left_out,
-                               self.regmap.slot_count)
+                logger.warning(
+                    "PLC: job %d: %d visible parcels beyond the map's %d slots are "
+                    "left for the next request",
+                    job_id,
+                    block.left_out,
+                    self.regmap.slot_count,
+                )
             self._apply(step)
 
     def answer_fault(self, job_id: int, fault: FaultCode | int) -> None:
@@ -253,9 +263,10 @@ class RegisterLink:
         invalid = bytearray(self._image)
         job = self.regmap["result_job_id"]
         encode_into(invalid, job, 0)
-        return [[(job.byte_offset, bytes(invalid[job.byte_offset:job.end]))],
-                *([(a, bytes(self._image[a:b])) for a, b in spans(part)]
-                  for part in (body, header))]
+        return [
+            [(job.byte_offset, bytes(invalid[job.byte_offset : job.end]))],
+            *([(a, bytes(self._image[a:b])) for a, b in spans(part)] for part in (body, header)),
+        ]
 
     def describe(self) -> str:
         """Where the link talks, for people (log lines, ``edge plc-serve``)."""
@@ -285,8 +296,9 @@ def open_link(config: PlcConfig, regmap: RegisterMap | None = None) -> RegisterL
     """The link ``config.protocol`` names, with its map (loaded from ``config`` if not given)."""
     regmap = regmap or load_map(config.map_path)
     if regmap.protocol != config.protocol:
-        raise ConfigError(f"{regmap.source}: a {regmap.protocol} map, but plc.protocol is "
-                          f"{config.protocol}")
+        raise ConfigError(
+            f"{regmap.source}: a {regmap.protocol} map, but plc.protocol is {config.protocol}"
+        )
     return BACKENDS[config.protocol](regmap, config)
 
 
@@ -306,4 +318,3 @@ BACKENDS: dict[str, Callable[[RegisterMap, PlcConfig], RegisterLink]] = {
     "modbus": _modbus,
     "s7": _s7,
 }
-

@@ -65,8 +65,9 @@ class ModbusServerLink(RegisterLink):
         handshake's timeouts are used.
     """
 
-    def __init__(self, regmap: RegisterMap, config: PlcConfig,
-                 clock: Clock = time.monotonic) -> None:
+    def __init__(
+        self, regmap: RegisterMap, config: PlcConfig, clock: Clock = time.monotonic
+    ) -> None:
         if regmap.protocol != "modbus":
             raise PlcInitError(f"{regmap.source}: not a modbus map")
         super().__init__(regmap, config, clock)
@@ -74,7 +75,8 @@ class ModbusServerLink(RegisterLink):
         self._allowed = config.allowed_networks
         self._registers = regmap.size // 2
         self._plc_field_at: dict[int, Field] = {
-            f.address + i: f for f in regmap.owned_by_plc() for i in range(f.registers)}
+            f.address + i: f for f in regmap.owned_by_plc() for i in range(f.registers)
+        }
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._server: ModbusTcpServer | None = None
@@ -97,8 +99,9 @@ class ModbusServerLink(RegisterLink):
     def _open(self) -> None:
         loop = asyncio.new_event_loop()
         self._loop = loop
-        self._thread = threading.Thread(target=self._run_loop, args=(loop,),
-                                        name="plc-modbus", daemon=True)
+        self._thread = threading.Thread(
+            target=self._run_loop, args=(loop,), name="plc-modbus", daemon=True
+        )
         self._thread.start()
         where = f"{self.config.bind_host}:{self.config.port}"
         try:
@@ -107,8 +110,13 @@ class ModbusServerLink(RegisterLink):
             self._shutdown()
             raise PlcInitError(f"Modbus server: cannot listen on {where}: {err}") from err
         self._last_client = self._clock()
-        logger.info("Modbus server on %s:%d, unit id %d, map %s", self.config.bind_host,
-                    self.port, self.unit_id, self.regmap.source)
+        logger.info(
+            "Modbus server on %s:%d, unit id %d, map %s",
+            self.config.bind_host,
+            self.port,
+            self.unit_id,
+            self.regmap.source,
+        )
 
     def _shutdown(self) -> None:
         loop, thread, server = self._loop, self._thread, self._server
@@ -162,19 +170,25 @@ class ModbusServerLink(RegisterLink):
             return future.result(self.config.timeout_s)
         except FutureTimeout as err:
             future.cancel()
-            raise PlcError(f"Modbus server: could not {what} within "
-                           f"{self.config.timeout_s:g} s") from err
+            raise PlcError(
+                f"Modbus server: could not {what} within {self.config.timeout_s:g} s"
+            ) from err
         except (OSError, RuntimeError, TypeError) as err:
             raise PlcError(f"Modbus server: could not {what}: {err}") from err
 
     async def _serve(self) -> int:
         block = [SimData(0, count=self._registers, values=0, datatype=DataType.REGISTERS)]
         devices = [SimDevice(id=self.unit_id, simdata=block, action=self._action)]
-        devices.append(SimDevice(id=0, simdata=[SimData(0, count=self._registers, values=0,
-                                                        datatype=DataType.REGISTERS)],
-                                 action=self._unknown_unit))
-        server = _TcpServer(devices, address=(self.config.bind_host, self.config.port),
-                            allowed=self._allowed)
+        devices.append(
+            SimDevice(
+                id=0,
+                simdata=[SimData(0, count=self._registers, values=0, datatype=DataType.REGISTERS)],
+                action=self._unknown_unit,
+            )
+        )
+        server = _TcpServer(
+            devices, address=(self.config.bind_host, self.config.port), allowed=self._allowed
+        )
         await server.serve_forever(background=True)
         self._server = server
         sockets = getattr(server.transport, "sockets", None)
@@ -186,8 +200,9 @@ class ModbusServerLink(RegisterLink):
         self._app_access = True
         try:
             for start, end in self._request_spans:
-                regs = await self._server.async_getValues(self.unit_id, READ_HOLDING, start // 2,
-                                                          (end - start) // 2)
+                regs = await self._server.async_getValues(
+                    self.unit_id, READ_HOLDING, start // 2, (end - start) // 2
+                )
                 image[start:end] = registers_to_bytes(regs)  # type: ignore[arg-type]
         finally:
             self._app_access = False
@@ -201,20 +216,28 @@ class ModbusServerLink(RegisterLink):
         try:
             for group in groups:
                 for start, data in group:
-                    await self._server.async_setValues(self.unit_id, WRITE_MULTIPLE, start // 2,
-                                                       bytes_to_registers(data))
+                    await self._server.async_setValues(
+                        self.unit_id, WRITE_MULTIPLE, start // 2, bytes_to_registers(data)
+                    )
         finally:
             self._app_access = False
 
-    async def _action(self, function_code: int, _start: int, address: int, count: int,
-                      _registers: list[int], values: list[int] | list[bool] | None,
-                      ) -> ExcCodes | None:
+    async def _action(
+        self,
+        function_code: int,
+        _start: int,
+        address: int,
+        count: int,
+        _registers: list[int],
+        values: list[int] | list[bool] | None,
+    ) -> ExcCodes | None:
         if self._app_access:
             return None
         self._last_client = self._clock()
         if function_code not in HOLDING_CODES:
-            logger.warning("Modbus: function code %d refused: the map is in holding registers",
-                           function_code)
+            logger.warning(
+                "Modbus: function code %d refused: the map is in holding registers", function_code
+            )
             return ExcCodes.ILLEGAL_FUNCTION
         if values is None:
             return None
@@ -225,16 +248,27 @@ class ModbusServerLink(RegisterLink):
             f = self._plc_field_at.get(address + i)
             if f is None:
                 name = self._name_at(address + i)
-                logger.warning("Modbus: client write to register %d (%s) refused: the "
-                               "appliance writes it", address + i, name)
+                logger.warning(
+                    "Modbus: client write to register %d (%s) refused: the appliance writes it",
+                    address + i,
+                    name,
+                )
                 return ExcCodes.ILLEGAL_ADDRESS
             if f.address < address or f.address + f.registers > address + count:
-                logger.warning("Modbus: client write to part of %s (%d registers at %d) refused",
-                               f.name, f.registers, f.address)
+                logger.warning(
+                    "Modbus: client write to part of %s (%d registers at %d) refused",
+                    f.name,
+                    f.registers,
+                    f.address,
+                )
                 return ExcCodes.ILLEGAL_ADDRESS
             if f.type == "bool" and values[i] not in (0, 1):
-                logger.warning("Modbus: client wrote %d to %s (register %d): only 0 or 1",
-                               values[i], f.name, address + i)
+                logger.warning(
+                    "Modbus: client wrote %d to %s (register %d): only 0 or 1",
+                    values[i],
+                    f.name,
+                    address + i,
+                )
                 return ExcCodes.ILLEGAL_VALUE
         return None
 
@@ -247,16 +281,24 @@ class ModbusServerLink(RegisterLink):
     async def _unknown_unit(self, *_args: object) -> ExcCodes:
         if not self._unknown_unit_logged:
             self._unknown_unit_logged = True
-            logger.warning("Modbus: request for a unit id other than %d refused (exception 11); "
-                           "further ones are not logged", self.unit_id)
+            logger.warning(
+                "Modbus: request for a unit id other than %d refused (exception 11); "
+                "further ones are not logged",
+                self.unit_id,
+            )
         return ExcCodes.GATEWAY_NO_RESPONSE
 
 
 class _TcpServer(ModbusTcpServer):
     """A ModbusTcpServer whose connections check the allow-list and log their peer."""
 
-    def __init__(self, devices: list[SimDevice], *, address: tuple[str, int],
-                 allowed: tuple[ipaddress.IPv4Network | ipaddress.IPv6Network, ...]) -> None:
+    def __init__(
+        self,
+        devices: list[SimDevice],
+        *,
+        address: tuple[str, int],
+        allowed: tuple[ipaddress.IPv4Network | ipaddress.IPv6Network, ...],
+    ) -> None:
         super().__init__(devices, address=address)
         self.allowed = allowed
 

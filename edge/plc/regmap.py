@@ -43,8 +43,12 @@ Protocol = Literal["modbus", "s7"]
 MODBUS_MAX_READ = 125
 MODBUS_ADDRESS_SPACE = 65536
 
-INTEGER_TYPES = {"uint16": (0, 2**16 - 1, 2), "int16": (-(2**15), 2**15 - 1, 2),
-                 "uint32": (0, 2**32 - 1, 4), "int32": (-(2**31), 2**31 - 1, 4)}
+INTEGER_TYPES = {
+    "uint16": (0, 2**16 - 1, 2),
+    "int16": (-(2**15), 2**15 - 1, 2),
+    "uint32": (0, 2**32 - 1, 4),
+    "int32": (-(2**31), 2**31 - 1, 4),
+}
 TYPES = ("bool", *INTEGER_TYPES, "float32", "string")
 
 # Who writes each known field, and the types that make sense for it.
@@ -81,15 +85,35 @@ SLOT_FIELDS: dict[str, tuple[str, ...]] = {
     "yaw": _POSE,
 }
 # The interface spec's fields every map must have; the others above are optional.
-REQUIRED_FIELDS = ("trigger", "job_id", "picked", "heartbeat", "state", "result_job_id",
-                   "result_seq", "verdict", "reason_code", "parcel_count")
+REQUIRED_FIELDS = (
+    "trigger",
+    "job_id",
+    "picked",
+    "heartbeat",
+    "state",
+    "result_job_id",
+    "result_seq",
+    "verdict",
+    "reason_code",
+    "parcel_count",
+)
 REQUIRED_SLOT_FIELDS = tuple(SLOT_FIELDS)
 # The result header: written last when a result is published.
 HEADER_FIELDS = ("result_job_id", "result_seq")
 
 _MAP_KEYS = {"protocol", "unit_id", "word_order", "table", "db", "fields", "slots", "description"}
-_FIELD_KEYS = {"name", "address", "offset", "bit", "type", "scale", "unit", "access",
-               "description", "length"}
+_FIELD_KEYS = {
+    "name",
+    "address",
+    "offset",
+    "bit",
+    "type",
+    "scale",
+    "unit",
+    "access",
+    "description",
+    "length",
+}
 _SLOT_KEYS = {"count", "address", "offset", "stride", "fields"}
 
 
@@ -211,8 +235,13 @@ class RegisterMap:
         if f.type == "string":
             out["length"] = f.length
         scale = int(f.scale) if f.scale.is_integer() else f.scale
-        out.update(scale=scale, unit=f.unit, access=f.access, word_order=f.word_order,
-                   description=f.description)
+        out.update(
+            scale=scale,
+            unit=f.unit,
+            access=f.access,
+            word_order=f.word_order,
+            description=f.description,
+        )
         return out
 
 
@@ -301,13 +330,16 @@ def parse_map(data: Any, source: str = "<map>") -> RegisterMap:
     raw_fields = data.get("fields")
     if not isinstance(raw_fields, list) or not raw_fields:
         raise PlcMapError(f"{source}: fields: must be a non-empty list")
-    fields = [ctx.field(item, f"fields[{i}]", APPLIANCE_FIELDS | PLC_FIELDS)
-              for i, item in enumerate(raw_fields)]
+    fields = [
+        ctx.field(item, f"fields[{i}]", APPLIANCE_FIELDS | PLC_FIELDS)
+        for i, item in enumerate(raw_fields)
+    ]
 
     slots = data.get("slots")
     if not isinstance(slots, Mapping):
-        raise PlcMapError(f"{source}: slots: must be a mapping (count, address/offset, stride, "
-                          "fields)")
+        raise PlcMapError(
+            f"{source}: slots: must be a mapping (count, address/offset, stride, fields)"
+        )
     _keys(slots, _SLOT_KEYS, source, "slots")
     count = _int(slots.get("count"), source, "slots.count", 1, 255)
     base_key = "address" if protocol == "modbus" else "offset"
@@ -317,16 +349,20 @@ def parse_map(data: Any, source: str = "<map>") -> RegisterMap:
     slot_items = slots.get("fields")
     if not isinstance(slot_items, list) or not slot_items:
         raise PlcMapError(f"{source}: slots.fields: must be a non-empty list")
-    layout = [ctx.field(item, f"slots.fields[{j}]", SLOT_FIELDS, relative=True)
-              for j, item in enumerate(slot_items)]
+    layout = [
+        ctx.field(item, f"slots.fields[{j}]", SLOT_FIELDS, relative=True)
+        for j, item in enumerate(slot_items)
+    ]
     missing = [n for n in REQUIRED_SLOT_FIELDS if n not in {f.name for f in layout}]
     if missing:
         raise PlcMapError(f"{source}: slots.fields: missing required field(s) {missing}")
     unit = 2 if protocol == "modbus" else 1
     for f in layout:
         if f.end > stride * unit:
-            raise PlcMapError(f"{source}: slots.fields ({f.name}): ends at {f.end // unit}, "
-                              f"beyond the slot's stride {stride}")
+            raise PlcMapError(
+                f"{source}: slots.fields ({f.name}): ends at {f.end // unit}, "
+                f"beyond the slot's stride {stride}"
+            )
     for i in range(count):
         for f in layout:
             fields.append(_moved(f, f"parcels[{i}].{f.name}", (base + i * stride) * unit))
@@ -342,8 +378,16 @@ def parse_map(data: Any, source: str = "<map>") -> RegisterMap:
         raise PlcMapError(f"{source}: slots: the last slot ends beyond register 65535")
     _check_overlaps(fields, protocol, source)
     fields.sort(key=lambda f: (f.byte_offset, f.bit or 0))
-    return RegisterMap(protocol, tuple(fields), count, source, unit_id, word_order, db,
-                       str(data.get("description", "")))
+    return RegisterMap(
+        protocol,
+        tuple(fields),
+        count,
+        source,
+        unit_id,
+        word_order,
+        db,
+        str(data.get("description", "")),
+    )
 
 
 @dataclass(frozen=True)
@@ -352,8 +396,9 @@ class _Context:
     word_order: Literal["big", "little"]
     source: str
 
-    def field(self, item: Any, where: str, known: Mapping[str, tuple[str, ...]],
-              relative: bool = False) -> Field:
+    def field(
+        self, item: Any, where: str, known: Mapping[str, tuple[str, ...]], relative: bool = False
+    ) -> Field:
         src = self.source
         if not isinstance(item, Mapping):
             raise PlcMapError(f"{src}: {where}: must be a mapping")
@@ -368,17 +413,23 @@ class _Context:
         if ftype not in TYPES:
             raise PlcMapError(f"{src}: {where}: type: must be one of {list(TYPES)}, got {ftype!r}")
         if ftype not in known[name]:
-            raise PlcMapError(f"{src}: {where}: type: {name} must be one of {list(known[name])}, "
-                              f"got {ftype!r}")
+            raise PlcMapError(
+                f"{src}: {where}: type: {name} must be one of {list(known[name])}, got {ftype!r}"
+            )
         access = item.get("access")
         wanted = "write" if name in PLC_FIELDS else "read"
         if access != wanted:
-            raise PlcMapError(f"{src}: {where}: access: must be {wanted!r} "
-                              f"({'the PLC' if wanted == 'write' else 'the appliance'} writes it), "
-                              f"got {access!r}")
+            raise PlcMapError(
+                f"{src}: {where}: access: must be {wanted!r} "
+                f"({'the PLC' if wanted == 'write' else 'the appliance'} writes it), "
+                f"got {access!r}"
+            )
         scale = item.get("scale", 1)
-        if isinstance(scale, bool) or not isinstance(scale, int | float) or not (
-                math.isfinite(scale) and scale > 0):
+        if (
+            isinstance(scale, bool)
+            or not isinstance(scale, int | float)
+            or not (math.isfinite(scale) and scale > 0)
+        ):
             raise PlcMapError(f"{src}: {where}: scale: must be a positive number, got {scale!r}")
         if ftype in ("bool", "string") and scale != 1:
             raise PlcMapError(f"{src}: {where}: scale: a {ftype} has no scale, got {scale!r}")
@@ -393,8 +444,13 @@ class _Context:
             raise PlcMapError(f"{src}: {where}: length: only a string has a length")
 
         pos_key = "offset" if relative or self.protocol == "s7" else "address"
-        _forbid(item, ({"address", "offset"} - {pos_key}), src, where,
-                "in a slot" if relative else f"for {self.protocol}")
+        _forbid(
+            item,
+            ({"address", "offset"} - {pos_key}),
+            src,
+            where,
+            "in a slot" if relative else f"for {self.protocol}",
+        )
         pos = _int(item.get(pos_key), src, f"{where}: {pos_key}", 0, MODBUS_ADDRESS_SPACE - 1)
         bit: int | None = None
         if self.protocol == "modbus":
@@ -410,15 +466,39 @@ class _Context:
                 _forbid(item, ("bit",), src, where, f"for a {ftype}")
                 size = length if ftype == "string" else 2 * _words(ftype)
                 if offset % 2:
-                    raise PlcMapError(f"{src}: {where}: offset: a {ftype} starts at an even byte "
-                                      f"in a non-optimised S7 DB, got {offset}")
-        return Field(name, ftype, access, offset, size, bit, float(scale), unit,
-                     description, length, self.word_order)
+                    raise PlcMapError(
+                        f"{src}: {where}: offset: a {ftype} starts at an even byte "
+                        f"in a non-optimised S7 DB, got {offset}"
+                    )
+        return Field(
+            name,
+            ftype,
+            access,
+            offset,
+            size,
+            bit,
+            float(scale),
+            unit,
+            description,
+            length,
+            self.word_order,
+        )
 
 
 def _moved(f: Field, name: str, shift: int) -> Field:
-    return Field(name, f.type, f.access, f.byte_offset + shift, f.size, f.bit, f.scale, f.unit,
-                 f.description, f.length, f.word_order)
+    return Field(
+        name,
+        f.type,
+        f.access,
+        f.byte_offset + shift,
+        f.size,
+        f.bit,
+        f.scale,
+        f.unit,
+        f.description,
+        f.length,
+        f.word_order,
+    )
 
 
 def _words(ftype: str) -> int:
@@ -437,10 +517,15 @@ def _check_overlaps(fields: list[Field], protocol: Protocol, source: str) -> Non
             for b in bits:
                 other = owner.setdefault((byte, b), f)
                 if other is not f:
-                    hint = ("" if other.access == f.access else
-                            ": keep PLC-owned and appliance-owned data in separate bytes")
-                    raise PlcMapError(f"{source}: {f.name} ({_where(f, protocol)}) overlaps "
-                                      f"{other.name} ({_where(other, protocol)}){hint}")
+                    hint = (
+                        ""
+                        if other.access == f.access
+                        else ": keep PLC-owned and appliance-owned data in separate bytes"
+                    )
+                    raise PlcMapError(
+                        f"{source}: {f.name} ({_where(f, protocol)}) overlaps "
+                        f"{other.name} ({_where(other, protocol)}){hint}"
+                    )
 
 
 def _where(f: Field, protocol: Protocol) -> str:
@@ -452,8 +537,9 @@ def _where(f: Field, protocol: Protocol) -> str:
 def _keys(data: Mapping[str, Any], allowed: set[str], source: str, where: str) -> None:
     unknown = sorted(set(map(str, data)) - allowed)
     if unknown:
-        raise PlcMapError(f"{source}: {where}: unknown key(s) {unknown}; "
-                          f"allowed: {sorted(allowed)}")
+        raise PlcMapError(
+            f"{source}: {where}: unknown key(s) {unknown}; allowed: {sorted(allowed)}"
+        )
 
 
 def _forbid(data: Mapping[str, Any], keys: Any, source: str, where: str, why: str) -> None:

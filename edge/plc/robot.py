@@ -76,8 +76,13 @@ class _Peer:
     def read(self, name: str) -> Value:
         return self.read_fields([name])[name]
 
-    def wait_for(self, names: Iterable[str], until: Callable[[dict[str, Value]], bool],
-                 timeout: float, what: str) -> dict[str, Value]:
+    def wait_for(
+        self,
+        names: Iterable[str],
+        until: Callable[[dict[str, Value]], bool],
+        timeout: float,
+        what: str,
+    ) -> dict[str, Value]:
         """Poll ``names`` until ``until(values)``; :class:`RobotError` after ``timeout`` s."""
         names = list(names)
         deadline = time.monotonic() + timeout
@@ -86,8 +91,9 @@ class _Peer:
             if until(values):
                 return values
             if time.monotonic() > deadline:
-                raise RobotError(f"timed out after {timeout:g} s waiting for {what}; "
-                                 f"last read {values}")
+                raise RobotError(
+                    f"timed out after {timeout:g} s waiting for {what}; last read {values}"
+                )
             time.sleep(POLL_S)
 
     def read_result(self, attempts: int = 20) -> RobotResult | None:
@@ -107,8 +113,9 @@ class _Peer:
                 self.torn_reads += 1
                 continue
             values = {f.name: decode(image, f) for f in self.regmap.fields}
-            return RobotResult(job, seq, decode_block(values, self.regmap.slot_count), values,
-                               attempt)
+            return RobotResult(
+                job, seq, decode_block(values, self.regmap.slot_count), values, attempt
+            )
         raise RobotError(f"no consistent result read in {attempts} attempts")
 
     def request(self, job_id: int, timeout: float = 5.0, drop: bool = True) -> RobotResult:
@@ -134,8 +141,12 @@ class _Peer:
         """Report parcel ``index`` removed: picked = index, wait for the ack, picked = 0."""
         self.write_field("picked", index)
         try:
-            self.wait_for(["picked_ack", "request_error"],
-                          lambda v: v["picked_ack"] == index, timeout, f"picked_ack {index}")
+            self.wait_for(
+                ["picked_ack", "request_error"],
+                lambda v: v["picked_ack"] == index,
+                timeout,
+                f"picked_ack {index}",
+            )
         finally:
             self.write_field("picked", 0)
         self.wait_for(["picked_ack"], lambda v: v["picked_ack"] == 0, timeout, "picked_ack 0")
@@ -160,8 +171,15 @@ class ModbusRobot(_Peer):
         window in tests); 0 reads as fast as the network allows.
     """
 
-    def __init__(self, regmap: RegisterMap, host: str, port: int, unit_id: int | None = None,
-                 timeout: float = 2.0, window_pause_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        regmap: RegisterMap,
+        host: str,
+        port: int,
+        unit_id: int | None = None,
+        timeout: float = 2.0,
+        window_pause_s: float = 0.0,
+    ) -> None:
         super().__init__(regmap)
         self.unit_id = regmap.unit_id if unit_id is None else unit_id
         self.window_pause_s = window_pause_s
@@ -170,8 +188,9 @@ class ModbusRobot(_Peer):
 
     def connect(self) -> ModbusRobot:
         if not self.client.connect():
-            raise RobotError(f"cannot connect to {self.client.comm_params.host}:"
-                             f"{self.client.comm_params.port}")
+            raise RobotError(
+                f"cannot connect to {self.client.comm_params.host}:{self.client.comm_params.port}"
+            )
         return self
 
     def close(self) -> None:
@@ -190,8 +209,10 @@ class ModbusRobot(_Peer):
         except (ModbusException, OSError) as err:
             raise RobotError(f"reading {count} registers at {address}: {err}") from err
         if rr.isError():
-            raise RobotError(f"reading {count} registers at {address}: exception "
-                             f"{rr.exception_code}", rr.exception_code)
+            raise RobotError(
+                f"reading {count} registers at {address}: exception {rr.exception_code}",
+                rr.exception_code,
+            )
         return list(rr.registers)
 
     def write_registers(self, address: int, values: list[int]) -> None:
@@ -204,33 +225,37 @@ class ModbusRobot(_Peer):
         except (ModbusException, OSError) as err:
             raise RobotError(f"writing {values} at {address}: {err}") from err
         if rr.isError():
-            raise RobotError(f"writing {values} at {address}: exception {rr.exception_code}",
-                             rr.exception_code)
+            raise RobotError(
+                f"writing {values} at {address}: exception {rr.exception_code}", rr.exception_code
+            )
 
     def read_image(self) -> bytes:
         image = bytearray(self.regmap.size)
         for i, (address, count) in enumerate(read_windows(self.regmap)):
             if i and self.window_pause_s:
                 time.sleep(self.window_pause_s)
-            image[2 * address:2 * (address + count)] = registers_to_bytes(
-                self.read_registers(address, count))
+            image[2 * address : 2 * (address + count)] = registers_to_bytes(
+                self.read_registers(address, count)
+            )
         return bytes(image)
 
     def read_fields(self, names: Iterable[str]) -> dict[str, Value]:
         names = list(names)
         image = bytearray(self.regmap.size)
         for start, end in spans([self.regmap[n] for n in names]):
-            image[start:end] = registers_to_bytes(self.read_registers(start // 2,
-                                                                      (end - start) // 2))
+            image[start:end] = registers_to_bytes(
+                self.read_registers(start // 2, (end - start) // 2)
+            )
         return decode_fields(self.regmap, image, names)
 
     def write_field(self, name: str, value: Value) -> None:
         f = self.regmap[name]
         image = bytearray(self.regmap.size)
         encode_into(image, f, value)
-        data = image[f.byte_offset:f.end]
-        self.write_registers(f.address, [int.from_bytes(data[i:i + 2], "big")
-                                         for i in range(0, len(data), 2)])
+        data = image[f.byte_offset : f.end]
+        self.write_registers(
+            f.address, [int.from_bytes(data[i : i + 2], "big") for i in range(0, len(data), 2)]
+        )
 
 
 class S7Plc(_Peer):
@@ -240,8 +265,9 @@ class S7Plc(_Peer):
     real PLC's do), under the server's area lock.
     """
 
-    def __init__(self, regmap: RegisterMap, host: str = "127.0.0.1", port: int = 0,
-                 db: int | None = None) -> None:
+    def __init__(
+        self, regmap: RegisterMap, host: str = "127.0.0.1", port: int = 0, db: int | None = None
+    ) -> None:
         super().__init__(regmap)
         self.host = host
         self.port = port
@@ -310,8 +336,9 @@ class S7Plc(_Peer):
 
     def write_bytes(self, offset: int, data: bytes) -> None:
         """Raw bytes of the PLC's own (spare bits a PLC program keeps next to its fields)."""
+
         def put() -> None:
-            self.memory[offset:offset + len(data)] = data
+            self.memory[offset : offset + len(data)] = data
 
         self._locked(put)
 

@@ -49,8 +49,9 @@ class S7ClientLink(RegisterLink):
         the handshake's timeouts are used.
     """
 
-    def __init__(self, regmap: RegisterMap, config: PlcConfig,
-                 clock: Clock = time.monotonic) -> None:
+    def __init__(
+        self, regmap: RegisterMap, config: PlcConfig, clock: Clock = time.monotonic
+    ) -> None:
         if regmap.protocol != "s7":
             raise PlcInitError(f"{regmap.source}: not an s7 map")
         if not config.s7_host:
@@ -125,8 +126,12 @@ class S7ClientLink(RegisterLink):
     def _connect(self) -> Client | None:
         client = Client()
         try:
-            client.connect(self.config.s7_host, self.config.rack, self.config.slot,
-                           tcp_port=self.config.s7_port)
+            client.connect(
+                self.config.s7_host,
+                self.config.rack,
+                self.config.slot,
+                tcp_port=self.config.s7_port,
+            )
             sock = getattr(getattr(client, "connection", None), "socket", None)
             if sock is not None:
                 sock.settimeout(self.config.timeout_s)

@@ -239,6 +239,7 @@ def _trace_box(box: Box, origin: FloatArray, dirs: FloatArray, keep) -> None:  #
         np.array([box.base_mm]),
         np.array([box.base_mm + box.size[2]]),
     )
+    assert axis is not None
     t, axis = t[0], axis[0]
     hit = np.isfinite(t)
     if not hit.any():

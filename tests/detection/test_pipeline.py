@@ -248,3 +248,13 @@ def test_detection_never_imports_the_simulator() -> None:
                 assert not (node.module or "").startswith("edge.sim"), path
             if isinstance(node, ast.Import):
                 assert not any(a.name.startswith("edge.sim") for a in node.names), path
+
+
+def test_mixed_parcel_sizes(scene) -> None:  # type: ignore[no-untyped-def]
+    s = scene(seed=53, pattern="mixed", layers=2)
+    sizes = {p.size_mm[:2] for p in s.model.parcels}
+    assert len({tuple(sorted(v)) for v in sizes}) == 2  # 600x400 and 400x300 parcels
+    result = detect(s.frame, s.model)
+    assert result.ok, result.reasons
+    e = errors(s, result)
+    assert len(e) == 6 and e[:, 0].mean() < 20 and np.abs(e[:, 2]).max() < 10
