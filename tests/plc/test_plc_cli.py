@@ -53,6 +53,12 @@ def test_docs_tables_match_the_generator() -> None:
     assert render_doc(text, ROOT) == text, "run: python -m edge.plc.doc docs/plc.md"
 
 
+def test_readme_register_table_matches_the_generator() -> None:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "<!-- BEGIN plc-map plc_maps/modbus.yaml fields handshake -->" in text
+    assert render_doc(text, ROOT) == text, "run: python -m edge.plc.doc README.md"
+
+
 # ----------------------------------------------------------------- plc-serve in a subprocess
 
 
