@@ -29,7 +29,6 @@ UPPER_BOUND_QUANTILE = 0.995
 class CoarseResult:
     pose: LoadPose
     kept: NDArray[np.bool_]  # parcels that survive eq. 9
-    fitted: NDArray[np.bool_]  # parcels whose top faces the coarse fit scored
     upper_bound_mm: float  # r_z of eq. 9
     iterations: int
     support: int  # eq. 11 at the final pose
@@ -113,7 +112,7 @@ def coarse_fit(
         return count, cost, in_cloud & in_range
 
     if idx.size == 0:
-        return CoarseResult(nominal, kept, scored, r_z, 0, 0)
+        return CoarseResult(nominal, kept, r_z, 0, 0)
     starts = [nominal.as_array()]
     if coarse.initialise:
         starts.append(initial_pose(geom, points, nominal).as_array())
@@ -150,9 +149,7 @@ def coarse_fit(
         tau *= coarse.tau_factor
         rho *= coarse.rho_factor
     final_count, _, _ = evaluate(pose[None, :])
-    return CoarseResult(
-        LoadPose(*map(float, pose)), kept, scored, r_z, iterations, int(final_count[0])
-    )
+    return CoarseResult(LoadPose(*map(float, pose)), kept, r_z, iterations, int(final_count[0]))
 
 
 def _near_edges(

@@ -22,8 +22,11 @@ THREAD_GRACE_S = 5.0
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     group = parser.getgroup("camera", "camera contract suite")
-    group.addoption("--camera-host", default=None,
-                    help="also run the camera contract suite against a real O3D201 here")
+    group.addoption(
+        "--camera-host",
+        default=None,
+        help="also run the camera contract suite against a real O3D201 here",
+    )
     group.addoption("--camera-xmlrpc-port", type=int, default=8080)
     group.addoption("--camera-data-port", type=int, default=50002)
 
@@ -63,9 +66,15 @@ def emulator(frame_source: Callable[[int], Frame]) -> Iterator[CameraEmulator]:
 def fast_config(emu: CameraEmulator, **changes: object) -> CameraConfig:
     """Short timeouts and backoff for tests; generous enough for a busy machine."""
     values: dict[str, object] = dict(
-        host="127.0.0.1", xmlrpc_port=emu.xmlrpc_port, data_port=emu.data_port,
-        heartbeat_period_s=0.2, xmlrpc_timeout_s=3.0, frame_timeout_s=3.0,
-        connect_timeout_s=5.0, reconnect_backoff_s=0.05, reconnect_backoff_max_s=0.4,
+        host="127.0.0.1",
+        xmlrpc_port=emu.xmlrpc_port,
+        data_port=emu.data_port,
+        heartbeat_period_s=0.2,
+        xmlrpc_timeout_s=3.0,
+        frame_timeout_s=3.0,
+        connect_timeout_s=5.0,
+        reconnect_backoff_s=0.05,
+        reconnect_backoff_max_s=0.4,
     )
     values.update(changes)
     return CameraConfig(**values)  # type: ignore[arg-type]

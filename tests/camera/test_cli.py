@@ -19,14 +19,22 @@ from edge.frame import Frame, load_frame
 
 
 def ports(emulator: CameraEmulator) -> list[str]:
-    return ["--host", "127.0.0.1", "--xmlrpc-port", str(emulator.xmlrpc_port),
-            "--data-port", str(emulator.data_port)]
+    return [
+        "--host",
+        "127.0.0.1",
+        "--xmlrpc-port",
+        str(emulator.xmlrpc_port),
+        "--data-port",
+        str(emulator.data_port),
+    ]
 
 
 def identical(got: Frame, sent: Frame) -> bool:
     """Bit for bit in x, y and z: invalid codes and the x, y of invalid pixels included."""
-    return all(np.array_equal(getattr(got, k).view(np.uint32), getattr(sent, k).view(np.uint32))
-               for k in ("x", "y", "z"))
+    return all(
+        np.array_equal(getattr(got, k).view(np.uint32), getattr(sent, k).view(np.uint32))
+        for k in ("x", "y", "z")
+    )
 
 
 def test_grab_writes_exactly_the_frames_the_camera_served(
@@ -43,8 +51,11 @@ def test_grab_writes_exactly_the_frames_the_camera_served(
         assert np.count_nonzero(got.z == -1) == np.count_nonzero(sent.z == -1) > 0
         assert np.count_nonzero(got.z == -2) == np.count_nonzero(sent.z == -2) > 0
     out = capsys.readouterr().out.splitlines()
-    assert len(out) == 3 and re.search(r"frame-0000.npz: <o3d201 127.0.0.1 frame 1>: valid "
-                                       r"9\d\.\d %", out[0])
+    assert len(out) == 3 and re.search(
+        r"frame-0000.npz: <o3d201 127.0.0.1 frame 1>: valid "
+        r"9\d\.\d %",
+        out[0],
+    )
 
 
 def test_grab_to_one_file_or_a_pattern(emulator: CameraEmulator, tmp_path: Path) -> None:
@@ -62,12 +73,16 @@ def test_grab_takes_the_camera_section_of_a_config_file(
 ) -> None:
     cfg = tmp_path / "cell.yaml"
     cfg.write_text("camera:\n  host: 10.9.9.9\n  frontend: {integration_time_1: 700}\n")
-    assert main(["grab", *ports(emulator), "--config", str(cfg), "--out",
-                 str(tmp_path / "f.npz")]) == 0  # --host wins over the file
+    assert (
+        main(["grab", *ports(emulator), "--config", str(cfg), "--out", str(tmp_path / "f.npz")])
+        == 0
+    )  # --host wins over the file
     assert emulator.calls["MDAXMLSetFrontendData"] == 1
     cfg.write_text("camera:\n  frontend: {integration_time_1: 0}\n")
-    assert main(["grab", *ports(emulator), "--config", str(cfg), "--out",
-                 str(tmp_path / "g.npz")]) == 2
+    assert (
+        main(["grab", *ports(emulator), "--config", str(cfg), "--out", str(tmp_path / "g.npz")])
+        == 2
+    )
 
 
 def test_grab_without_a_camera_is_one_line_and_exit_2(
@@ -78,8 +93,19 @@ def test_grab_without_a_camera_is_one_line_and_exit_2(
     with socket.socket() as free:
         free.bind(("127.0.0.1", 0))  # bound but not listening: refused
         port = free.getsockname()[1]
-        status = main(["grab", "--host", "127.0.0.1", "--xmlrpc-port", str(port),
-                       "--connect-timeout", "0.3", "--out", str(tmp_path / "x.npz")])
+        status = main(
+            [
+                "grab",
+                "--host",
+                "127.0.0.1",
+                "--xmlrpc-port",
+                str(port),
+                "--connect-timeout",
+                "0.3",
+                "--out",
+                str(tmp_path / "x.npz"),
+            ]
+        )
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 2
     assert len(err) == 1 and err[0].startswith("edge grab: error: camera 127.0.0.1:")
@@ -90,13 +116,31 @@ def test_grab_without_a_camera_is_one_line_and_exit_2(
 def test_bad_output_patterns_are_refused_before_connecting(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert main(["grab", "--host", "127.0.0.1", "--count", "2",
-                 "--out", str(tmp_path / "same-{m}.npz")]) == 2
+    assert (
+        main(
+            ["grab", "--host", "127.0.0.1", "--count", "2", "--out", str(tmp_path / "same-{m}.npz")]
+        )
+        == 2
+    )
     assert "not a pattern with {n}" in capsys.readouterr().err
-    assert main(["grab", "--host", "127.0.0.1", "--count", "2",
-                 "--out", str(tmp_path / "same-{n:.0}.npz")]) == 2
-    assert main(["grab", "--host", "127.0.0.1", "--count", "2",
-                 "--out", str(tmp_path / "two.npz")]) == 2
+    assert (
+        main(
+            [
+                "grab",
+                "--host",
+                "127.0.0.1",
+                "--count",
+                "2",
+                "--out",
+                str(tmp_path / "same-{n:.0}.npz"),
+            ]
+        )
+        == 2
+    )
+    assert (
+        main(["grab", "--host", "127.0.0.1", "--count", "2", "--out", str(tmp_path / "two.npz")])
+        == 2
+    )
     assert "give a folder or a pattern" in capsys.readouterr().err
 
 
@@ -127,9 +171,23 @@ def test_emulator_fault_switches_are_checked(capsys: pytest.CaptureFixture[str])
 def test_camera_emulator_command_serves_until_sigterm(tmp_path: Path) -> None:
     """The real console command: simulated frames, an armed fault, a clean stop."""
     process = subprocess.Popen(
-        [sys.executable, "-m", "edge", "camera-emulator", "--xmlrpc-port", "0", "--data-port",
-         "0", "--scenario", "clean", "--fault", "invalid-image:1"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "edge",
+            "camera-emulator",
+            "--xmlrpc-port",
+            "0",
+            "--data-port",
+            "0",
+            "--scenario",
+            "clean",
+            "--fault",
+            "invalid-image:1",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         with selectors.DefaultSelector() as sel:

@@ -16,7 +16,8 @@ from edge.errors import CameraFrameError
 from edge.frame import Frame, make_frame
 
 SETTINGS = settings(
-    max_examples=60, deadline=None,
+    max_examples=60,
+    deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.large_base_example],
 )
 float32s = st.floats(width=32, allow_nan=True, allow_infinity=True)
@@ -27,13 +28,18 @@ def pixel_images(draw: st.DrawFn) -> np.ndarray:
     """Any float32 bit patterns (NaN payloads, infinities, subnormals), a few from hypothesis."""
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     image = rng.integers(0, 2**32, (codec.ROWS, codec.COLS), dtype=np.uint32).view(np.float32)
-    for index, value in draw(st.lists(st.tuples(st.integers(0, image.size - 1), float32s),
-                                      max_size=20)):
+    for index, value in draw(
+        st.lists(st.tuples(st.integers(0, image.size - 1), float32s), max_size=20)
+    ):
         image.flat[index] = value
     return image
-AXIS_MAPS = [tuple(sign + axis for sign, axis in zip(signs, perm, strict=True))
-             for perm in itertools.permutations("xyz")
-             for signs in itertools.product(("", "-"), repeat=3)]
+
+
+AXIS_MAPS = [
+    tuple(sign + axis for sign, axis in zip(signs, perm, strict=True))
+    for perm in itertools.permutations("xyz")
+    for signs in itertools.product(("", "-"), repeat=3)
+]
 
 
 def bits(a: np.ndarray) -> np.ndarray:
@@ -45,7 +51,7 @@ def test_a_94_float_block_is_13176_bytes_and_big_endian() -> None:
     data = codec.encode_block(codec.make_header(ImageType.Z, 94, version=7), pixels)
     assert len(data) == 13_176
     assert struct.unpack(">3f", data[:12]) == (12_800.0, 376.0, 10.0)
-    assert struct.unpack(">f", data[376 + 4 * (1 * 64 + 2):][:4]) == (66.0,)  # row 1, col 2
+    assert struct.unpack(">f", data[376 + 4 * (1 * 64 + 2) :][:4]) == (66.0,)  # row 1, col 2
 
 
 @SETTINGS
@@ -73,14 +79,17 @@ def test_both_known_header_lengths_are_read_from_the_header(header_floats: int) 
     assert np.all(block.pixels == 1.5)
 
 
-@pytest.mark.parametrize(("words", "message"), [
-    ((12_000.0, 376.0), "DataSize = 12000, expected 12800"),
-    ((float("nan"), 376.0), "DataSize = nan"),
-    ((12_800.0, 378.0), "HeaderSize = 378 bytes is not a header length"),
-    ((12_800.0, 8.0), "HeaderSize = 8 bytes"),
-    ((12_800.0, 1e9), r"HeaderSize = 1e\+09 bytes"),
-    ((12_800.0, float("inf")), "HeaderSize = inf"),
-])
+@pytest.mark.parametrize(
+    ("words", "message"),
+    [
+        ((12_000.0, 376.0), "DataSize = 12000, expected 12800"),
+        ((float("nan"), 376.0), "DataSize = nan"),
+        ((12_800.0, 378.0), "HeaderSize = 378 bytes is not a header length"),
+        ((12_800.0, 8.0), "HeaderSize = 8 bytes"),
+        ((12_800.0, 1e9), r"HeaderSize = 1e\+09 bytes"),
+        ((12_800.0, float("inf")), "HeaderSize = inf"),
+    ],
+)
 def test_framing_words_that_cannot_be_true_are_refused_before_reading_on(
     words: tuple[float, float], message: str
 ) -> None:
@@ -90,8 +99,11 @@ def test_framing_words_that_cannot_be_true_are_refused_before_reading_on(
 
 def test_a_block_shorter_or_longer_than_its_header_says_is_refused() -> None:
     data = codec.encode_block(codec.make_header(ImageType.X), np.zeros((50, 64), np.float32))
-    with pytest.raises(CameraFrameError, match=r"13175 bytes, but its header announces 376 \+ "
-                                               r"12800 = 13176"):
+    with pytest.raises(
+        CameraFrameError,
+        match=r"13175 bytes, but its header announces 376 \+ "
+        r"12800 = 13176",
+    ):
         codec.decode_block(data[:-1])
     with pytest.raises(CameraFrameError, match="13177 bytes"):
         codec.decode_block(data + b"\0")
@@ -103,8 +115,9 @@ def test_a_block_shorter_or_longer_than_its_header_says_is_refused() -> None:
 def near_blocks(draw: st.DrawFn) -> bytes:
     """A true block cut, extended or spliced with random bytes: garbage that looks plausible."""
     header_floats = draw(st.sampled_from(codec.HEADER_FLOATS))
-    good = codec.encode_block(codec.make_header(ImageType.DISTANCE, header_floats),
-                              np.ones((50, 64), np.float32))
+    good = codec.encode_block(
+        codec.make_header(ImageType.DISTANCE, header_floats), np.ones((50, 64), np.float32)
+    )
     cut = draw(st.integers(0, len(good)))
     return good[:cut] + draw(st.binary(max_size=600))
 
@@ -124,12 +137,15 @@ def test_garbage_raises_a_frame_error_or_is_a_true_block(data: bytes) -> None:
 def test_a_changed_byte_is_refused_exactly_when_it_changes_a_checked_word(
     offset: int, xor: int
 ) -> None:
-    good = codec.encode_block(codec.make_header(ImageType.Z, 94, version=3),
-                              np.ones((50, 64), np.float32))
+    good = codec.encode_block(
+        codec.make_header(ImageType.Z, 94, version=3), np.ones((50, 64), np.float32)
+    )
     data = bytearray(good)
     data[offset] ^= xor
-    checked = [codec.HEADER_WORDS[k] for k in
-               ("data_size", "header_size", "image_type", "valid_image", "error_code")]
+    checked = [
+        codec.HEADER_WORDS[k]
+        for k in ("data_size", "header_size", "image_type", "valid_image", "error_code")
+    ]
     before = np.frombuffer(good, codec.WIRE_FLOAT, count=21)
     after = np.frombuffer(bytes(data), codec.WIRE_FLOAT, count=21)
     changed = any(before[i] != after[i] for i in checked)  # by value: -0.0 == 0.0
@@ -143,11 +159,14 @@ def test_a_changed_byte_is_refused_exactly_when_it_changes_a_checked_word(
     assert codec.encode_block(block.header, block.pixels) == bytes(data)
 
 
-@pytest.mark.parametrize(("fields", "message"), [
-    ({"image_type": 9}, r"ImageType = 9, expected 10 \(z\)"),
-    ({"valid_image": 0, "error_code": 3}, r"ValidImage = 0, ErrorCode = 3"),
-    ({"error_code": 12}, "ErrorCode = 12"),
-])
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"image_type": 9}, r"ImageType = 9, expected 10 \(z\)"),
+        ({"valid_image": 0, "error_code": 3}, r"ValidImage = 0, ErrorCode = 3"),
+        ({"error_code": 12}, "ErrorCode = 12"),
+    ],
+)
 def test_check_block_refuses_wrong_type_and_images_marked_invalid(
     fields: dict[str, float], message: str
 ) -> None:
@@ -177,10 +196,14 @@ def test_requests_are_letters_with_an_upper_case_first_for_a_fresh_frame() -> No
         codec.make_header(ImageType.Z, colour=1)
 
 
-@pytest.mark.parametrize(("axis_map", "message"), [
-    (("x", "y"), "3 entries"), (("x", "x", "z"), "each of x, y and z once"),
-    (("x", "y", "w"), "'w' must be one of"),
-])
+@pytest.mark.parametrize(
+    ("axis_map", "message"),
+    [
+        (("x", "y"), "3 entries"),
+        (("x", "x", "z"), "each of x, y and z once"),
+        (("x", "y", "w"), "'w' must be one of"),
+    ],
+)
 def test_bad_axis_maps_are_named(axis_map: tuple[str, ...], message: str) -> None:
     with pytest.raises(ValueError, match=message):
         codec.parse_axis_map(axis_map)  # type: ignore[arg-type]

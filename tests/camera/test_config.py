@@ -18,22 +18,28 @@ def test_defaults_are_the_factory_camera() -> None:
 
 
 def test_a_yaml_section_builds_with_nested_front_end_settings() -> None:
-    data = {"host": "192.168.0.63", "axis_map": ["-y", "x", "z"],
-            "frontend": {"modulation": 3, "sampling_mode": 1, "median_filter": True}}
+    data = {
+        "host": "192.168.0.63",
+        "axis_map": ["-y", "x", "z"],
+        "frontend": {"modulation": 3, "sampling_mode": 1, "median_filter": True},
+    }
     cfg = build(CameraConfig, data, "cell.yaml", "camera")
     assert cfg.host == "192.168.0.63" and cfg.axis_map == ("-y", "x", "z")
     assert cfg.frontend == FrontendSettings(modulation=3, sampling_mode=1, median_filter=True)
 
 
-@pytest.mark.parametrize(("data", "message"), [
-    ({"xmlrpc_port": 70000}, r"cell.yaml: camera.xmlrpc_port: must be in \[1, 65535\]"),
-    ({"frontend": {"modulation": 4}}, r"camera.frontend.modulation: must be in \[0, 3\]"),
-    ({"axis_map": ["x", "x", "z"]}, "cell.yaml: camera: axis_map .* each of x, y and z once"),
-    ({"kind": "replay"}, "needs replay_path"),
-    ({"kind": "usb"}, r"camera.kind: must be one of \['o3d201', 'replay'\]"),
-    ({"heartbeat_s": 3}, r"unknown key\(s\) \['heartbeat_s'\]"),
-    ({"reconnect_backoff_s": 5, "reconnect_backoff_max_s": 1}, "must not be below"),
-])
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"xmlrpc_port": 70000}, r"cell.yaml: camera.xmlrpc_port: must be in \[1, 65535\]"),
+        ({"frontend": {"modulation": 4}}, r"camera.frontend.modulation: must be in \[0, 3\]"),
+        ({"axis_map": ["x", "x", "z"]}, "cell.yaml: camera: axis_map .* each of x, y and z once"),
+        ({"kind": "replay"}, "needs replay_path"),
+        ({"kind": "usb"}, r"camera.kind: must be one of \['o3d201', 'replay'\]"),
+        ({"heartbeat_s": 3}, r"unknown key\(s\) \['heartbeat_s'\]"),
+        ({"reconnect_backoff_s": 5, "reconnect_backoff_max_s": 1}, "must not be below"),
+    ],
+)
 def test_errors_name_the_file_and_key(data: dict[str, object], message: str) -> None:
     with pytest.raises(ConfigError, match=message):
         build(CameraConfig, data, "cell.yaml", "camera")

@@ -28,11 +28,16 @@ def target(request: pytest.FixtureRequest) -> Iterator[Target]:
         host = request.config.getoption("camera_host", default=None)
         if not host:
             pytest.skip("no --camera-host given: the contract suite ran against the emulator only")
-        yield CameraConfig(
-            host=host, xmlrpc_port=request.config.getoption("camera_xmlrpc_port"),
-            data_port=request.config.getoption("camera_data_port"), heartbeat_period_s=1.0,
-            connect_timeout_s=10.0,
-        ), None
+        yield (
+            CameraConfig(
+                host=host,
+                xmlrpc_port=request.config.getoption("camera_xmlrpc_port"),
+                data_port=request.config.getoption("camera_data_port"),
+                heartbeat_period_s=1.0,
+                connect_timeout_s=10.0,
+            ),
+            None,
+        )
         return
     emulator = request.getfixturevalue("emulator")
     yield request.getfixturevalue("config")(), emulator
@@ -51,8 +56,13 @@ def test_open_names_the_device_and_reads_back_the_settings(target: Target) -> No
         assert info is not None and camera.connected
         assert info.device and info.firmware
         fe = cfg.frontend
-        expected = {"modulation": fe.modulation, "sampling_mode": fe.sampling_mode,
-                    "integration_time_1": fe.integration_time_1, "trigger_mode": 4, "program": 7}
+        expected = {
+            "modulation": fe.modulation,
+            "sampling_mode": fe.sampling_mode,
+            "integration_time_1": fe.integration_time_1,
+            "trigger_mode": 4,
+            "program": 7,
+        }
         assert "modulation" in info.settings and "integration_time_1" in info.settings
         for key, value in expected.items():
             assert info.settings.get(key, value) == value, key
@@ -74,8 +84,9 @@ def test_grab_gives_whole_frames_in_the_camera_frame(target: Target) -> None:
         served = list(emulator.served)[-2:]
         for got, sent in zip((first, second), served, strict=True):
             for key in ("x", "y", "z"):
-                assert np.array_equal(getattr(got, key).view(np.uint32),
-                                      getattr(sent, key).view(np.uint32)), key
+                assert np.array_equal(
+                    getattr(got, key).view(np.uint32), getattr(sent, key).view(np.uint32)
+                ), key
 
 
 def test_close_is_idempotent_leaves_no_thread_and_frees_the_session(target: Target) -> None:
@@ -97,8 +108,11 @@ def test_a_second_client_is_refused_while_the_first_holds_the_session(target: Ta
     cfg, _ = target
     other = dataclasses.replace(cfg, client_ip="192.0.2.77", connect_timeout_s=0.3)
     with O3D201Camera(cfg):
-        with pytest.raises(CameraInitError, match=r"MDAXMLConnectCP .*returned -120 \(already "
-                                                  r"connected"):
+        with pytest.raises(
+            CameraInitError,
+            match=r"MDAXMLConnectCP .*returned -120 \(already "
+            r"connected",
+        ):
             O3D201Camera(other).open()
         with pytest.raises(CameraInitError, match="-120"):
             query_info(other)

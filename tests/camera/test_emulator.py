@@ -100,8 +100,9 @@ def test_free_run_serves_a_fresh_frame_per_upper_case_letter(emulator: CameraEmu
         session(p, trigger_mode=3)
         with closing(socket.create_connection(("127.0.0.1", emulator.data_port), 5)) as sock:
             sock.sendall(b"DdD")
-            versions = [codec.decode_block(read_exactly(sock, 13_176)).header.version
-                        for _ in range(3)]
+            versions = [
+                codec.decode_block(read_exactly(sock, 13_176)).header.version for _ in range(3)
+            ]
         assert versions == [1, 1, 2]
 
 
@@ -114,8 +115,10 @@ def test_image_connections_need_a_session_with_the_image_server_on(
     with proxy(emulator) as p:
         session(p)
         first = socket.create_connection(("127.0.0.1", emulator.data_port), 5)
-        with closing(first), closing(socket.create_connection(("127.0.0.1",
-                                                               emulator.data_port), 5)) as second:
+        with (
+            closing(first),
+            closing(socket.create_connection(("127.0.0.1", emulator.data_port), 5)) as second,
+        ):
             second.settimeout(5)
             assert second.recv(1) == b""  # one image connection at a time
 
@@ -137,13 +140,19 @@ def test_another_firmware_axis_convention_is_undone_by_the_axis_map(
         with O3D201Camera(cfg) as plain:
             wrong = plain.grab()
         assert np.array_equal(wrong.x, emulator.served[-1].y)  # the firmware's x is our y
-        with O3D201Camera(config(xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port,
-                                 axis_map=firmware_axes)) as mapped:
+        with O3D201Camera(
+            config(
+                xmlrpc_port=emulator.xmlrpc_port,
+                data_port=emulator.data_port,
+                axis_map=firmware_axes,
+            )
+        ) as mapped:
             right = mapped.grab()
         sent = emulator.served[-1]
     for key in ("x", "y", "z"):
-        assert np.array_equal(getattr(right, key).view(np.uint32),
-                              getattr(sent, key).view(np.uint32)), key
+        assert np.array_equal(
+            getattr(right, key).view(np.uint32), getattr(sent, key).view(np.uint32)
+        ), key
 
 
 def test_frames_from_distance_and_normals(emulator: CameraEmulator, config: MakeConfig) -> None:
@@ -159,8 +168,9 @@ def test_a_failing_frame_source_is_a_trigger_error_not_a_crash(config: MakeConfi
         raise FrameError(f"frame {n}: unreadable")
 
     with CameraEmulator(broken) as emulator:
-        cfg = config(xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port,
-                     grab_attempts=1)
+        cfg = config(
+            xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port, grab_attempts=1
+        )
         camera = O3D201Camera(cfg)
         with camera, pytest.raises(CameraReplyError, match=f"TriggerImage .*returned {NO_IMAGE}"):
             camera.grab()
@@ -176,7 +186,10 @@ def test_recorded_frames_are_served_from_a_folder(
         with O3D201Camera(cfg) as camera:
             got = [camera.grab() for _ in range(3)]
     assert [np.array_equal(g.z, frames[k].z) for g, k in zip(got, (0, 1, 0), strict=True)] == [
-        True, True, True]
+        True,
+        True,
+        True,
+    ]
 
 
 def test_a_rebooting_emulator_refuses_connections_then_comes_back(emulator: CameraEmulator) -> None:
@@ -206,14 +219,20 @@ def test_rpc_client_translates_refusal_silence_and_faults(emulator: CameraEmulat
     with closing(socket.socket()) as free:
         free.bind(("127.0.0.1", 0))
         port = free.getsockname()[1]  # bound, not listening: connections are refused
-        with pytest.raises(CameraError, match=rf"MDAXMLHeartbeat on 127.0.0.1:{port}: connection "
-                                              "refused"):
+        with pytest.raises(
+            CameraError,
+            match=rf"MDAXMLHeartbeat on 127.0.0.1:{port}: connection "
+            "refused",
+        ):
             RpcClient("127.0.0.1", port, 2.0).call("MDAXMLHeartbeat")
     with closing(socket.create_server(("127.0.0.1", 0))) as silent:  # accepts, never answers
         port = silent.getsockname()[1]
         started = time.monotonic()
-        with pytest.raises(CameraTimeoutError, match=r"MDAXMLHeartbeat on .*: no answer within "
-                                                     r"0.3 s"):
+        with pytest.raises(
+            CameraTimeoutError,
+            match=r"MDAXMLHeartbeat on .*: no answer within "
+            r"0.3 s",
+        ):
             RpcClient("127.0.0.1", port, 0.3).call("MDAXMLHeartbeat")
         assert time.monotonic() - started < 10
     rpc = RpcClient("127.0.0.1", emulator.xmlrpc_port, 5.0)

@@ -30,8 +30,10 @@ WaitFor = Callable[..., bool]
 
 
 def same_bits(got: Frame, sent: Frame) -> bool:
-    return all(np.array_equal(getattr(got, k).view(np.uint32), getattr(sent, k).view(np.uint32))
-               for k in ("x", "y", "z"))
+    return all(
+        np.array_equal(getattr(got, k).view(np.uint32), getattr(sent, k).view(np.uint32))
+        for k in ("x", "y", "z")
+    )
 
 
 def check_recovers(camera: O3D201Camera, emulator: CameraEmulator) -> None:
@@ -46,8 +48,11 @@ def test_connection_closed_mid_block_is_never_a_frame(
 ) -> None:
     with O3D201Camera(config(grab_attempts=1)) as camera:
         emulator.inject(Fault.CLOSE_MID_BLOCK)
-        with pytest.raises(CameraError, match=r"block 1 of 5 \('d'\): connection closed by the "
-                                              r"camera after \d+ of 13168 bytes") as info:
+        with pytest.raises(
+            CameraError,
+            match=r"block 1 of 5 \('d'\): connection closed by the "
+            r"camera after \d+ of 13168 bytes",
+        ) as info:
             camera.grab()
         assert info.value.fault is FaultCode.CAMERA_LOST
         assert not isinstance(info.value, CameraFrameError)
@@ -70,8 +75,11 @@ def test_a_stalled_image_channel_times_out_then_recovers(
     with O3D201Camera(config(grab_attempts=1, frame_timeout_s=0.5)) as camera:
         emulator.inject(Fault.STALL)
         started = time.monotonic()
-        with pytest.raises(CameraTimeoutError, match=r"block 1 of 5 \('d'\): 0 of 8 bytes within "
-                                                     r"the frame timeout"):
+        with pytest.raises(
+            CameraTimeoutError,
+            match=r"block 1 of 5 \('d'\): 0 of 8 bytes within "
+            r"the frame timeout",
+        ):
             camera.grab()
         assert time.monotonic() - started < 0.5 + MARGIN_S
         check_recovers(camera, emulator)
@@ -83,8 +91,11 @@ def test_a_truncated_block_is_caught_by_the_next_header(
     with O3D201Camera(config()) as camera:
         emulator.inject(Fault.TRUNCATED_BLOCK)
         connects = emulator.calls["MDAXMLConnectCP"]
-        with pytest.raises(CameraFrameError, match=r"block 2 of 5 \('i'\): header field DataSize "
-                                                   r"= [^ ]+, expected 12800"):
+        with pytest.raises(
+            CameraFrameError,
+            match=r"block 2 of 5 \('i'\): header field DataSize "
+            r"= [^ ]+, expected 12800",
+        ):
             camera.grab()
         check_recovers(camera, emulator)
         assert emulator.calls["MDAXMLConnectCP"] == connects  # image channel re-opened only
@@ -106,8 +117,11 @@ def test_a_lying_header_size_beyond_any_header_is_named(
         cfg = config(xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port)
         with O3D201Camera(cfg) as camera:
             emulator.inject(Fault.WRONG_HEADER_SIZE)
-            with pytest.raises(CameraFrameError, match=r"block 1 of 5 \('d'\): header field "
-                                                       r"HeaderSize = 1060 bytes"):
+            with pytest.raises(
+                CameraFrameError,
+                match=r"block 1 of 5 \('d'\): header field "
+                r"HeaderSize = 1060 bytes",
+            ):
                 camera.grab()
             check_recovers(camera, emulator)
 
@@ -117,9 +131,12 @@ def test_an_image_marked_invalid_is_refused_and_the_channel_stays_in_step(
 ) -> None:
     with O3D201Camera(config()) as camera:
         emulator.inject(Fault.INVALID_IMAGE)
-        with pytest.raises(CameraFrameError, match=r"block 1 of 5 \('d'\): the camera marks the "
-                                                   r"image invalid \(ValidImage = 0, ErrorCode = "
-                                                   r"3\)") as info:
+        with pytest.raises(
+            CameraFrameError,
+            match=r"block 1 of 5 \('d'\): the camera marks the "
+            r"image invalid \(ValidImage = 0, ErrorCode = "
+            r"3\)",
+        ) as info:
             camera.grab()
         assert info.value.fault is FaultCode.CAMERA_BAD_FRAME
         assert camera.last_error is info.value
@@ -132,8 +149,11 @@ def test_xmlrpc_faults_name_method_and_code_and_clear(
 ) -> None:
     with O3D201Camera(config()) as camera:
         emulator.inject(Fault.XMLRPC_FAULT, times=None, method="MDAXMLTriggerImage")
-        with pytest.raises(CameraReplyError, match=r"MDAXMLTriggerImage on 127.0.0.1:\d+: XML-RPC "
-                                                   r"fault -9") as info:
+        with pytest.raises(
+            CameraReplyError,
+            match=r"MDAXMLTriggerImage on 127.0.0.1:\d+: XML-RPC "
+            r"fault -9",
+        ) as info:
             camera.grab()
         assert (info.value.method, info.value.code) == ("MDAXMLTriggerImage", INJECTED_FAULT)
         emulator.clear_faults()
@@ -144,8 +164,11 @@ def test_a_refused_setting_fails_open_at_once_and_names_it(
     emulator: CameraEmulator, config: MakeConfig
 ) -> None:
     emulator.inject(Fault.XMLRPC_FAULT, method="MDAXMLSetFrontendData")
-    with pytest.raises(CameraInitError, match=r"refused a setting: MDAXMLSetFrontendData .*fault "
-                                              r"-9") as info:
+    with pytest.raises(
+        CameraInitError,
+        match=r"refused a setting: MDAXMLSetFrontendData .*fault "
+        r"-9",
+    ) as info:
         O3D201Camera(config()).open()
     assert info.value.fault is FaultCode.CAMERA_INIT
     assert emulator.calls["MDAXMLConnectCP"] == 1  # not retried: retrying would not help
@@ -157,8 +180,11 @@ def test_settings_the_camera_did_not_take_are_named(
 ) -> None:
     readback = [0, 0, 1, 0, 0, 480, 1500, 20, 20]  # integration time 1 clamped to 480
     emulator._methods["MDAXMLGetFrontendData"] = lambda: readback
-    with pytest.raises(CameraInitError, match=r"did not take the settings; read back: "
-                                              r"integration_time_1 = 480 \(set 500\)"):
+    with pytest.raises(
+        CameraInitError,
+        match=r"did not take the settings; read back: "
+        r"integration_time_1 = 480 \(set 500\)",
+    ):
         O3D201Camera(config()).open()
     with O3D201Camera(config(apply_settings=False)) as camera:  # keep the camera's own
         assert camera.info is not None and camera.info.settings["integration_time_1"] == 480
@@ -189,8 +215,9 @@ def test_a_lapsed_heartbeat_drops_the_session_and_the_grab_reconnects(
     frame_source: FrameSource, config: MakeConfig, wait_for: WaitFor
 ) -> None:
     with CameraEmulator(frame_source, heartbeat_timeout_s=0.3) as emulator:
-        cfg = config(xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port,
-                     heartbeat_period_s=30.0)  # far too slow for this camera's watchdog
+        cfg = config(
+            xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port, heartbeat_period_s=30.0
+        )  # far too slow for this camera's watchdog
         with O3D201Camera(cfg) as camera:
             camera.grab()
             assert wait_for(lambda: emulator.session_ip is None)
@@ -202,8 +229,9 @@ def test_heartbeats_keep_the_session_past_the_watchdog(
     frame_source: FrameSource, config: MakeConfig
 ) -> None:
     with CameraEmulator(frame_source, heartbeat_timeout_s=1.0) as emulator:
-        cfg = config(xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port,
-                     heartbeat_period_s=0.1)
+        cfg = config(
+            xmlrpc_port=emulator.xmlrpc_port, data_port=emulator.data_port, heartbeat_period_s=0.1
+        )
         with O3D201Camera(cfg) as camera:
             deadline = time.monotonic() + 2.0
             while time.monotonic() < deadline:  # twice the watchdog, session held throughout
@@ -240,8 +268,11 @@ def test_open_gives_up_with_the_last_reason(emulator: CameraEmulator, config: Ma
     emulator.reboot(60.0)
     time.sleep(0.1)
     started = time.monotonic()
-    with pytest.raises(CameraInitError, match=r"no session after \d+ attempt\(s\) in 0.5 s: "
-                                              r".*connection refused"):
+    with pytest.raises(
+        CameraInitError,
+        match=r"no session after \d+ attempt\(s\) in 0.5 s: "
+        r".*connection refused",
+    ):
         O3D201Camera(config(connect_timeout_s=0.5)).open()
     assert time.monotonic() - started < 0.5 + MARGIN_S
 

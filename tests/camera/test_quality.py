@@ -24,8 +24,9 @@ def test_shares_and_hint_name_what_to_change() -> None:
     assert invalid_share(frame_of(z)) == pytest.approx(0.21)
     assert (report.overexposed, report.underexposed) == (pytest.approx(0.18), pytest.approx(0.03))
     assert not report.ok
-    assert report.hints == ("integration time too long or surface too shiny: 18 % over-exposed "
-                            "(limit 10 %)",)
+    assert report.hints == (
+        "integration time too long or surface too shiny: 18 % over-exposed (limit 10 %)",
+    )
     assert "valid 79.0 %" in report.summary() and "amplitude 100" in report.summary()
 
 

@@ -258,3 +258,12 @@ def test_mixed_parcel_sizes(scene) -> None:  # type: ignore[no-untyped-def]
     assert result.ok, result.reasons
     e = errors(s, result)
     assert len(e) == 6 and e[:, 0].mean() < 20 and np.abs(e[:, 2]).max() < 10
+
+
+def test_empty_pallet_is_ok_and_a_load_the_model_lacks_is_not(scene) -> None:  # type: ignore[no-untyped-def]
+    empty = scene(seed=54, scenario="partial", layers=1, picked=8)
+    assert len(empty.model) == 0
+    assert detect(empty.frame, empty.model).ok
+    loaded = scene(seed=54, layers=1)
+    result = detect(loaded.frame, PalletModel(loaded.model.pallet_id, ()))
+    assert [r.code for r in result.reasons] == [ReasonCode.UNEXPECTED_OBJECT]

@@ -18,16 +18,28 @@ ROOT = Path(__file__).resolve().parents[2]
 MODBUS_MAP = ROOT / "plc_maps" / "modbus.yaml"
 S7_MAP = ROOT / "plc_maps" / "s7.yaml"
 
-FAST: dict[str, float] = dict(heartbeat_period_s=0.1, timeout_s=2.0, poll_interval_s=0.01,
-                              reconnect_min_s=0.05, reconnect_max_s=0.2)
+FAST: dict[str, float] = dict(
+    heartbeat_period_s=0.1,
+    timeout_s=2.0,
+    poll_interval_s=0.01,
+    reconnect_min_s=0.05,
+    reconnect_max_s=0.2,
+)
 
 
-def detection(n: int = 3, verdict: Verdict = Verdict.OK, pallet_id: str = "EPAL-000123",
-              x0: float = 0.0, code: str = "PARCEL_MISSING",
-              parcel: str | None = None) -> Detection:
+def detection(
+    n: int = 3,
+    verdict: Verdict = Verdict.OK,
+    pallet_id: str = "EPAL-000123",
+    x0: float = 0.0,
+    code: str = "PARCEL_MISSING",
+    parcel: str | None = None,
+) -> Detection:
     """A detection with ``n`` visible parcels on one layer (and one hidden below them)."""
-    parcels = [ParcelResult(f"P{i}", True, True, x0 + 100.0 * i, -50.0 + i, 900.0, 1.5 * i)
-               for i in range(n)]
+    parcels = [
+        ParcelResult(f"P{i}", True, True, x0 + 100.0 * i, -50.0 + i, 900.0, 1.5 * i)
+        for i in range(n)
+    ]
     parcels.append(ParcelResult("LOW", False, True, 0.0, 0.0, 640.0, 0.0))
     reasons: tuple[Reason, ...] = ()
     if verdict is Verdict.NOK:
@@ -36,8 +48,7 @@ def detection(n: int = 3, verdict: Verdict = Verdict.OK, pallet_id: str = "EPAL-
 
 
 def s7_config(plc: S7Plc, **kw: object) -> PlcConfig:
-    base = PlcConfig(protocol="s7", s7_host="127.0.0.1", s7_port=plc.port,
-                     **FAST)  # type: ignore[arg-type]
+    base = PlcConfig(protocol="s7", s7_host="127.0.0.1", s7_port=plc.port, **FAST)  # type: ignore[arg-type]
     return replace(base, **kw)  # type: ignore[arg-type]
 
 

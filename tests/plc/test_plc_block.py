@@ -15,8 +15,15 @@ from edge.result import Detection, ParcelResult, Verdict
 IDENTITY = CellCalibration()
 
 
-def parcel(pid: str, x: float, y: float, z: float, yaw: float = 0.0, visible: bool = True,
-           present: bool = True) -> ParcelResult:
+def parcel(
+    pid: str,
+    x: float,
+    y: float,
+    z: float,
+    yaw: float = 0.0,
+    visible: bool = True,
+    present: bool = True,
+) -> ParcelResult:
     return ParcelResult(pid, visible, present, x, y, z, yaw)
 
 
@@ -27,16 +34,22 @@ def test_calibration_turns_then_moves() -> None:
     assert to_robot(parcel("A", 1.0, 2.0, 3.0, 4.0), IDENTITY) == (1.0, 2.0, 3.0, 4.0)
 
 
-@pytest.mark.parametrize(("deg", "wrapped"), [(90, 90), (-90, 90), (91, -89), (180, 0),
-                                              (-180, 0), (270, 90), (-91, 89), (0, 0)])
+@pytest.mark.parametrize(
+    ("deg", "wrapped"),
+    [(90, 90), (-90, 90), (91, -89), (180, 0), (-180, 0), (270, 90), (-91, 89), (0, 0)],
+)
 def test_yaw_stays_in_the_half_open_half_turn(deg: float, wrapped: float) -> None:
     assert wrap_half_turn(deg) == pytest.approx(wrapped)
 
 
 def test_slots_hold_visible_parcels_top_layer_first_then_x_then_y() -> None:
-    parcels = (parcel("low", 0.0, 0.0, 600.0), parcel("b", 200.0, 0.0, 905.0),
-               parcel("a", 100.0, 50.0, 890.0), parcel("c", 100.0, -50.0, 900.0),
-               parcel("under", 0.0, 0.0, 300.0, visible=False))
+    parcels = (
+        parcel("low", 0.0, 0.0, 600.0),
+        parcel("b", 200.0, 0.0, 905.0),
+        parcel("a", 100.0, 50.0, 890.0),
+        parcel("c", 100.0, -50.0, 900.0),
+        parcel("under", 0.0, 0.0, 300.0, visible=False),
+    )
     block = result_block(Detection("P", Verdict.OK, (), parcels), IDENTITY, 20)
     assert [s.parcel_id for s in block.slots] == ["c", "a", "b", "low"]
     assert [s.index for s in block.slots] == [4, 3, 2, 1]  # 1-based model order

@@ -22,8 +22,9 @@ from edge.plc.robot import ModbusRobot, S7Plc
 from edge.result import Verdict
 
 
-def test_plc_map_json_is_the_flattened_map(capsys: pytest.CaptureFixture[str],
-                                           modbus_map: RegisterMap) -> None:
+def test_plc_map_json_is_the_flattened_map(
+    capsys: pytest.CaptureFixture[str], modbus_map: RegisterMap
+) -> None:
     assert main(["plc-map", str(MODBUS_MAP), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out == json.loads(json.dumps(modbus_map.to_dict()))
@@ -66,9 +67,13 @@ class Serve:
     """``edge plc-serve`` running as a subprocess, its stdout lines in a queue."""
 
     def __init__(self, *args: str) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-m", "edge", "plc-serve", *args],
-                                     cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "edge", "plc-serve", *args],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         self.lines: queue.Queue[str] = queue.Queue()
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
@@ -108,9 +113,12 @@ class Serve:
 @pytest.fixture
 def results(tmp_path: Path) -> Path:
     path = tmp_path / "R.json"
-    path.write_text(detection(3).to_json() + "\n"
-                    + detection(2, Verdict.NOK, pallet_id="EPAL-NOK", parcel="P1").to_json()
-                    + "\n")
+    path.write_text(
+        detection(3).to_json()
+        + "\n"
+        + detection(2, Verdict.NOK, pallet_id="EPAL-NOK", parcel="P1").to_json()
+        + "\n"
+    )
     return path
 
 
@@ -129,9 +137,20 @@ def serve() -> Iterator:  # type: ignore[type-arg]
 
 
 def test_plc_serve_modbus_answers_with_the_fixed_results(
-        serve, results: Path, modbus_map: RegisterMap) -> None:  # type: ignore[no-untyped-def]
-    s = serve("--map", "plc_maps/modbus.yaml", "--result", str(results), "--port", "0",
-              "--busy-ms", "20", "--duration", "60")
+    serve, results: Path, modbus_map: RegisterMap
+) -> None:  # type: ignore[no-untyped-def]
+    s = serve(
+        "--map",
+        "plc_maps/modbus.yaml",
+        "--result",
+        str(results),
+        "--port",
+        "0",
+        "--busy-ms",
+        "20",
+        "--duration",
+        "60",
+    )
     line = s.expect("Modbus TCP server on 127.0.0.1:")
     port = int(line.split("127.0.0.1:")[1].split(",")[0])
     with ModbusRobot(modbus_map, "127.0.0.1", port) as robot:
@@ -147,20 +166,50 @@ def test_plc_serve_modbus_answers_with_the_fixed_results(
     s.expect("stopped after 3 answer(s)")
 
 
-def test_plc_serve_s7_writes_the_plcs_db(serve, results: Path,  # type: ignore[no-untyped-def]
-                                         s7_plc: S7Plc) -> None:
-    s = serve("--map", "plc_maps/s7.yaml", "--result", str(results), "--host", "127.0.0.1",
-              "--port", str(s7_plc.port), "--busy-ms", "20", "--duration", "60")
+def test_plc_serve_s7_writes_the_plcs_db(
+    serve,
+    results: Path,  # type: ignore[no-untyped-def]
+    s7_plc: S7Plc,
+) -> None:
+    s = serve(
+        "--map",
+        "plc_maps/s7.yaml",
+        "--result",
+        str(results),
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(s7_plc.port),
+        "--busy-ms",
+        "20",
+        "--duration",
+        "60",
+    )
     s.expect("S7 client of 127.0.0.1")
     result = s7_plc.request(7, timeout=15)
     assert result.block.verdict is VerdictCode.OK and len(result.block.slots) == 3
     assert s.stop() == 0
 
 
-def test_plc_serve_refuses_a_bad_result_file(tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_plc_serve_refuses_a_bad_result_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     bad = tmp_path / "R.json"
     bad.write_text('{"pallet_id": "X"}\n')
-    assert main(["plc-serve", "--map", str(MODBUS_MAP), "--result", str(bad), "--port", "0",
-                 "--duration", "0"]) == 2
+    assert (
+        main(
+            [
+                "plc-serve",
+                "--map",
+                str(MODBUS_MAP),
+                "--result",
+                str(bad),
+                "--port",
+                "0",
+                "--duration",
+                "0",
+            ]
+        )
+        == 2
+    )
     assert "R.json: result 1: missing field 'verdict'" in capsys.readouterr().err

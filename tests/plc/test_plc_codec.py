@@ -26,23 +26,33 @@ from edge.plc.regmap import INTEGER_TYPES, Field, RegisterMap
 DT = ModbusClientMixin.DATATYPE
 
 
-def field(ftype: str, scale: float = 1.0, word_order: str = "big", offset: int = 4,
-          bit: int | None = None, length: int = 0) -> Field:
-    size = (1 if bit is not None else length if ftype == "string"
-            else 4 if ftype.endswith("32") else 2)
-    return Field("f", ftype, "read", offset, size, bit, scale, "mm", "", length,
-                 word_order)  # type: ignore[arg-type]
+def field(
+    ftype: str,
+    scale: float = 1.0,
+    word_order: str = "big",
+    offset: int = 4,
+    bit: int | None = None,
+    length: int = 0,
+) -> Field:
+    size = (
+        1 if bit is not None else length if ftype == "string" else 4 if ftype.endswith("32") else 2
+    )
+    return Field("f", ftype, "read", offset, size, bit, scale, "mm", "", length, word_order)  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize(("value", "expected"), [
-    (2.5, 3), (-2.5, -3), (0.5, 1), (-0.5, -1), (1.4999999, 1), (3.5, 4), (4.5, 5)])
+@pytest.mark.parametrize(
+    ("value", "expected"),
+    [(2.5, 3), (-2.5, -3), (0.5, 1), (-0.5, -1), (1.4999999, 1), (3.5, 4), (4.5, 5)],
+)
 def test_round_half_away_from_zero(value: float, expected: int) -> None:
     assert round_half_away(value) == expected
     assert round(4.5) == 4  # what the codec must not do
 
 
-@pytest.mark.parametrize(("value", "raw"), [(12.35, 124), (-12.35, -124), (0.05, 1),
-                                            (-0.05, -1), (12.34, 123), (1e-9, 0)])
+@pytest.mark.parametrize(
+    ("value", "raw"),
+    [(12.35, 124), (-12.35, -124), (0.05, 1), (-0.05, -1), (12.34, 123), (1e-9, 0)],
+)
 def test_scaling_rounds_the_printed_value_half_away(value: float, raw: int) -> None:
     assert to_raw(field("int32", 0.1), value) == raw
 
@@ -71,8 +81,10 @@ def test_scaled_value_decodes_within_half_a_step(value: float, word_order: str) 
     assert abs(float(decode(image, f)) - value) <= 0.05 + 1e-9
 
 
-@given(value=st.floats(width=32, allow_nan=False, allow_infinity=False),
-       word_order=st.sampled_from(["big", "little"]))
+@given(
+    value=st.floats(width=32, allow_nan=False, allow_infinity=False),
+    word_order=st.sampled_from(["big", "little"]),
+)
 def test_float32_round_trip(value: float, word_order: str) -> None:
     f = field("float32", 1.0, word_order)
     image = bytearray(8)
@@ -96,16 +108,23 @@ def test_s7_bits_leave_their_neighbours_alone(bits: list[bool]) -> None:
     assert [decode(image, field("bool", offset=0, bit=b)) for b in range(8)] == bits
 
 
-@pytest.mark.parametrize(("word_order", "dtype", "value"), [
-    ("big", DT.INT32, -123456), ("little", DT.INT32, -123456),
-    ("big", DT.UINT32, 4000000000), ("little", DT.FLOAT32, 1.5)])
+@pytest.mark.parametrize(
+    ("word_order", "dtype", "value"),
+    [
+        ("big", DT.INT32, -123456),
+        ("little", DT.INT32, -123456),
+        ("big", DT.UINT32, 4000000000),
+        ("little", DT.FLOAT32, 1.5),
+    ],
+)
 def test_word_order_matches_pymodbus(word_order: str, dtype: DT, value: float) -> None:
     ftype = {DT.INT32: "int32", DT.UINT32: "uint32", DT.FLOAT32: "float32"}[dtype]
     f = field(ftype, word_order=word_order, offset=0)
     image = bytearray(4)
     encode_into(image, f, value)
     assert bytes_to_registers(image) == ModbusClientMixin.convert_to_registers(
-        value, dtype, word_order=word_order)  # type: ignore[arg-type]
+        value, dtype, word_order=word_order
+    )  # type: ignore[arg-type]
 
 
 def test_big_word_order_is_high_word_first() -> None:
@@ -116,20 +135,24 @@ def test_big_word_order_is_high_word_first() -> None:
     assert bytes_to_registers(image) == [0x5678, 0x1234]
 
 
-@pytest.mark.parametrize(("f", "value", "message"), [
-    (field("int16", 0.1), 3276.8, r"f: 3276.8 mm is raw 32768, outside the int16 range"),
-    (field("uint16"), -1, r"outside the uint16 range"),
-    (field("int32", 0.1), math.nan, r"cannot be sent"),
-    (field("int32", 0.1), math.inf, r"cannot be sent"),
-    (field("float32"), 1e39, r"beyond the float32 range"),
-    (field("uint16"), "7", r"needs a number"),
-    (field("uint16"), True, r"needs a number"),
-    (field("bool", bit=0), 1, r"needs True or False"),
-    (field("string", length=4), "ABCDE", r"longer than 4"),
-    (field("string", length=8), "Grüße", r"not plain ASCII"),
-])
-def test_values_that_do_not_fit_are_refused_never_clipped(f: Field, value: object,
-                                                          message: str) -> None:
+@pytest.mark.parametrize(
+    ("f", "value", "message"),
+    [
+        (field("int16", 0.1), 3276.8, r"f: 3276.8 mm is raw 32768, outside the int16 range"),
+        (field("uint16"), -1, r"outside the uint16 range"),
+        (field("int32", 0.1), math.nan, r"cannot be sent"),
+        (field("int32", 0.1), math.inf, r"cannot be sent"),
+        (field("float32"), 1e39, r"beyond the float32 range"),
+        (field("uint16"), "7", r"needs a number"),
+        (field("uint16"), True, r"needs a number"),
+        (field("bool", bit=0), 1, r"needs True or False"),
+        (field("string", length=4), "ABCDE", r"longer than 4"),
+        (field("string", length=8), "Grüße", r"not plain ASCII"),
+    ],
+)
+def test_values_that_do_not_fit_are_refused_never_clipped(
+    f: Field, value: object, message: str
+) -> None:
     image = bytearray(16)
     with pytest.raises(PlcValueError, match=message):
         encode_into(image, f, value)  # type: ignore[arg-type]

@@ -29,9 +29,13 @@ def test_every_fault_code_has_a_fault_number() -> None:
 
 
 def test_numbers_are_unique_and_documented() -> None:
-    numbers = [*NORMAL_CODES.values(), *REASON_CODES.values(), *FAULT_CODES.values(),
-               *(int(e) for e in RequestError if e is not RequestError.PLC_BAD_REQUEST),
-               *(int(e) for e in InterfaceCode)]
+    numbers = [
+        *NORMAL_CODES.values(),
+        *REASON_CODES.values(),
+        *FAULT_CODES.values(),
+        *(int(e) for e in RequestError if e is not RequestError.PLC_BAD_REQUEST),
+        *(int(e) for e in InterfaceCode),
+    ]
     assert len(numbers) == len(set(numbers))
     assert all(n in NORMAL_RANGE for n in NORMAL_CODES.values())
     assert all(int(e) in FAULT_RANGE for e in (*RequestError, *InterfaceCode))

@@ -146,8 +146,7 @@ def test_a_new_job_id_while_trigger_stayed_high_is_a_new_request(hs: Handshake) 
 
 def test_job_id_changed_while_busy_is_refused_once(hs: Handshake) -> None:
     accept(hs, 1)
-    assert refused(hs.update(Request(trigger=True, job_id=2), 0.1)) == [
-        RequestError.JOB_ID_CHANGED]
+    assert refused(hs.update(Request(trigger=True, job_id=2), 0.1)) == [RequestError.JOB_ID_CHANGED]
     assert hs.update(Request(trigger=True, job_id=2), 0.2).events == ()
     assert hs.busy_job == 1
     step = hs.update(Request(trigger=False, job_id=2), 0.3)
@@ -158,8 +157,7 @@ def test_job_id_changed_while_busy_is_refused_once(hs: Handshake) -> None:
 def test_trigger_held_after_the_answer_is_reported_once_until_dropped(hs: Handshake) -> None:
     answer(hs, 1, now=1.0)
     assert hs.update(Request(trigger=True, job_id=1), 5.9).events == ()
-    assert refused(hs.update(Request(trigger=True, job_id=1), 6.1)) == [
-        RequestError.TRIGGER_HELD]
+    assert refused(hs.update(Request(trigger=True, job_id=1), 6.1)) == [RequestError.TRIGGER_HELD]
     assert hs.update(Request(trigger=True, job_id=1), 100.0).events == ()
     step = hs.update(Request(trigger=False, job_id=1), 100.1)
     assert merged(step)["request_error"] == 0
@@ -176,7 +174,8 @@ def test_picked_reports_a_removed_parcel_with_a_four_phase_ack(hs: Handshake) ->
     assert refused(hs.update(Request(picked=2, job_id=1), 2.3)) == [RequestError.PICKED_TWICE]
     assert refused(hs.update(Request(picked=9, job_id=1), 2.4)) == [RequestError.PICKED_UNKNOWN]
     assert refused(hs.update(Request(picked=4, job_id=1), 2.5)) == [
-        RequestError.PICKED_UNKNOWN]  # the hidden parcel is not a slot
+        RequestError.PICKED_UNKNOWN
+    ]  # the hidden parcel is not a slot
 
 
 def test_picked_refers_to_the_latest_result_only(hs: Handshake) -> None:
@@ -257,8 +256,15 @@ def test_result_seq_counts_every_answer_and_wraps(hs: Handshake) -> None:
 
 def test_a_map_without_the_optional_fields_still_works() -> None:
     data = yaml.safe_load(MODBUS_MAP.read_text())
-    optional = {"fault_code", "request_error", "picked_ack", "reason_parcel", "cycle_time_ms",
-                "pallet_id", "fault_reset"}
+    optional = {
+        "fault_code",
+        "request_error",
+        "picked_ack",
+        "reason_parcel",
+        "cycle_time_ms",
+        "pallet_id",
+        "fault_reset",
+    }
     data["fields"] = [f for f in data["fields"] if f["name"] not in optional]
     minimal = parse_map(data, "minimal.yaml")
     h = Handshake(minimal, T)

@@ -58,8 +58,10 @@ def test_robot_cycle_trigger_result_picked(cell: Cell, robot: ModbusRobot) -> No
     assert block.verdict is VerdictCode.OK and block.reason_code == 1
     assert block.pallet_id == "EPAL-000123"
     assert [(s.index, s.status, s.x, s.y, s.z) for s in block.slots] == [
-        (1, SlotStatus.PICK, 0.0, -50.0, 900.0), (2, SlotStatus.PICK, 100.0, -49.0, 900.0),
-        (3, SlotStatus.PICK, 200.0, -48.0, 900.0)]
+        (1, SlotStatus.PICK, 0.0, -50.0, 900.0),
+        (2, SlotStatus.PICK, 100.0, -49.0, 900.0),
+        (3, SlotStatus.PICK, 200.0, -48.0, 900.0),
+    ]
     assert [s.yaw for s in block.slots] == pytest.approx([0.0, 1.5, 3.0])
     assert robot.read("trigger") is False
     for s in block.slots:
@@ -70,11 +72,19 @@ def test_robot_cycle_trigger_result_picked(cell: Cell, robot: ModbusRobot) -> No
 
 
 def test_writes_to_appliance_fields_are_refused_with_exception_2(
-        cell: Cell, robot: ModbusRobot, modbus_map: RegisterMap) -> None:
+    cell: Cell, robot: ModbusRobot, modbus_map: RegisterMap
+) -> None:
     robot.request(1)
     before = robot.read_image()
-    for name in ("heartbeat", "state", "result_job_id", "result_seq", "verdict",
-                 "parcels[0].status", "parcels[19].yaw"):
+    for name in (
+        "heartbeat",
+        "state",
+        "result_job_id",
+        "result_seq",
+        "verdict",
+        "parcels[0].status",
+        "parcels[19].yaw",
+    ):
         f = modbus_map[name]
         with pytest.raises(RobotError) as info:
             robot.write_registers(f.address, [7] * f.registers)
@@ -89,7 +99,7 @@ def test_writes_to_appliance_fields_are_refused_with_exception_2(
     ignore = {"heartbeat", "cycle_time_ms"}
     for f in modbus_map.fields:
         if f.name not in ignore:
-            assert after[f.byte_offset:f.end] == before[f.byte_offset:f.end], f.name
+            assert after[f.byte_offset : f.end] == before[f.byte_offset : f.end], f.name
 
 
 def test_bool_registers_take_only_0_or_1(cell: Cell, robot: ModbusRobot) -> None:
@@ -101,7 +111,8 @@ def test_bool_registers_take_only_0_or_1(cell: Cell, robot: ModbusRobot) -> None
 
 
 def test_other_unit_ids_and_function_codes_get_clean_exceptions(
-        modbus_link: ModbusServerLink, modbus_map: RegisterMap) -> None:
+    modbus_link: ModbusServerLink, modbus_map: RegisterMap
+) -> None:
     with ModbusTcpClient("127.0.0.1", port=modbus_link.port, timeout=2, retries=0) as client:
         rr = client.read_holding_registers(0, count=2, device_id=7)
         assert rr.isError() and rr.exception_code == 11
@@ -117,16 +128,19 @@ def test_other_unit_ids_and_function_codes_get_clean_exceptions(
 
 def test_allow_list_closes_other_clients(link_with, modbus_map: RegisterMap) -> None:  # type: ignore[no-untyped-def]
     closed = link_with(allow=("192.0.2.7",))
-    with ModbusRobot(modbus_map, "127.0.0.1", closed.port, timeout=0.5) as r, \
-            pytest.raises(RobotError):
+    with (
+        ModbusRobot(modbus_map, "127.0.0.1", closed.port, timeout=0.5) as r,
+        pytest.raises(RobotError),
+    ):
         r.read("state")
     opened = link_with(allow=("127.0.0.0/8",))
     with ModbusRobot(modbus_map, "127.0.0.1", opened.port) as r:
         assert r.read("state") == StateCode.READY
 
 
-def test_port_in_use_is_a_clear_init_error(modbus_link: ModbusServerLink,
-                                           modbus_map: RegisterMap) -> None:
+def test_port_in_use_is_a_clear_init_error(
+    modbus_link: ModbusServerLink, modbus_map: RegisterMap
+) -> None:
     config = PlcConfig(bind_host="127.0.0.1", port=modbus_link.port, timeout_s=2.0)
     other = ModbusServerLink(modbus_map, config)
     with pytest.raises(PlcInitError, match=rf"cannot listen on 127.0.0.1:{modbus_link.port}"):
@@ -135,8 +149,8 @@ def test_port_in_use_is_a_clear_init_error(modbus_link: ModbusServerLink,
 
 
 def test_client_disconnect_mid_read_leaves_the_server_serving(
-        cell: Cell, robot: ModbusRobot, modbus_link: ModbusServerLink,
-        modbus_map: RegisterMap) -> None:
+    cell: Cell, robot: ModbusRobot, modbus_link: ModbusServerLink, modbus_map: RegisterMap
+) -> None:
     robot.request(1)
     request = struct.pack(">HHHBBHH", 1, 0, 6, 1, 3, 0, 125)  # read 125 registers, unit 1
     for cut in (len(request), 5):  # a whole request, and half of one
@@ -153,16 +167,23 @@ def test_client_disconnect_mid_read_leaves_the_server_serving(
 def test_nonsense_job_ids_are_refused_never_answered_ok(cell: Cell, robot: ModbusRobot) -> None:
     robot.write_field("job_id", 0)
     robot.write_field("trigger", True)
-    robot.wait_for(["request_error"], lambda v: v["request_error"] == RequestError.JOB_ID_ZERO,
-                   3.0, "request_error 261")
+    robot.wait_for(
+        ["request_error"],
+        lambda v: v["request_error"] == RequestError.JOB_ID_ZERO,
+        3.0,
+        "request_error 261",
+    )
     robot.write_field("trigger", False)
     assert robot.read("result_job_id") == 0
     robot.request(5)
     _until(lambda: not cell.link.last_request.trigger)  # the appliance saw the drop
     robot.write_field("trigger", True)  # job_id is still 5: a repeat
-    values = robot.wait_for(["request_error", "result_job_id", "verdict"],
-                            lambda v: v["request_error"] == RequestError.JOB_ID_REPEATED,
-                            3.0, "request_error 262")
+    values = robot.wait_for(
+        ["request_error", "result_job_id", "verdict"],
+        lambda v: v["request_error"] == RequestError.JOB_ID_REPEATED,
+        3.0,
+        "request_error 262",
+    )
     assert values["result_job_id"] == 0 and values["verdict"] == VerdictCode.NONE
     robot.write_field("trigger", False)
     assert [e.job_id for e in cell.events if isinstance(e, TriggerRequest)] == [5]
@@ -173,13 +194,18 @@ def test_nonsense_picked_indices_are_refused(cell: Cell, robot: ModbusRobot) -> 
     robot.request(1)
     for index, error in ((17, RequestError.PICKED_UNKNOWN), (4, RequestError.PICKED_UNKNOWN)):
         robot.write_field("picked", index)
-        robot.wait_for(["request_error"], lambda v, e=error: v["request_error"] == e, 3.0,
-                       f"request_error {error}")
+        robot.wait_for(
+            ["request_error"],
+            lambda v, e=error: v["request_error"] == e,
+            3.0,
+            f"request_error {error}",
+        )
         robot.write_field("picked", 0)
     robot.report_picked(2)
     robot.write_field("picked", 2)
-    robot.wait_for(["request_error"],
-                   lambda v: v["request_error"] == RequestError.PICKED_TWICE, 3.0, "267")
+    robot.wait_for(
+        ["request_error"], lambda v: v["request_error"] == RequestError.PICKED_TWICE, 3.0, "267"
+    )
     robot.write_field("picked", 0)
     assert [e.index for e in cell.picked()] == [2]
 
@@ -197,8 +223,9 @@ def test_nok_result_releases_nothing(modbus_link: ModbusServerLink, robot: Modbu
         cell.close()
 
 
-def test_unencodable_result_is_answered_as_a_fault(modbus_link: ModbusServerLink,
-                                                   robot: ModbusRobot) -> None:
+def test_unencodable_result_is_answered_as_a_fault(
+    modbus_link: ModbusServerLink, robot: ModbusRobot
+) -> None:
     far = Detection("P", Verdict.OK, (), (ParcelResult("A", True, True, 3e8, 0, 900, 0),))
     errors: list[Exception] = []
 
@@ -223,8 +250,12 @@ def test_trigger_held_forever(link_with, modbus_map: RegisterMap) -> None:  # ty
     try:
         with ModbusRobot(modbus_map, "127.0.0.1", link.port) as robot:
             robot.request(1, drop=False)
-            robot.wait_for(["request_error"],
-                           lambda v: v["request_error"] == RequestError.TRIGGER_HELD, 5.0, "265")
+            robot.wait_for(
+                ["request_error"],
+                lambda v: v["request_error"] == RequestError.TRIGGER_HELD,
+                5.0,
+                "265",
+            )
             h1 = robot.read("heartbeat")
             robot.wait_for(["heartbeat"], lambda v: v["heartbeat"] != h1, 5.0, "heartbeat")
             assert [e.job_id for e in cell.events if isinstance(e, TriggerRequest)] == [1]
@@ -279,11 +310,14 @@ def test_plc_lost_and_back(link_with, modbus_map: RegisterMap) -> None:  # type:
 
 
 def test_torn_reads_are_always_detected_through_result_seq(
-        modbus_link: ModbusServerLink, modbus_map: RegisterMap) -> None:
+    modbus_link: ModbusServerLink, modbus_map: RegisterMap
+) -> None:
     """A poller reading while results change: every mix of two results is caught."""
+
     def answer(job: int) -> Detection:  # every value of result k says k
-        parcels = tuple(ParcelResult(f"P{i}", True, True, float(job), 10.0 * i, 900.0, 0.0)
-                        for i in range(20))
+        parcels = tuple(
+            ParcelResult(f"P{i}", True, True, float(job), 10.0 * i, 900.0, 0.0) for i in range(20)
+        )
         return Detection(f"TORN-{job}", Verdict.OK, (), parcels)
 
     cell = Cell(modbus_link, answer=answer).start()
@@ -300,8 +334,7 @@ def test_torn_reads_are_always_detected_through_result_seq(
     thread.start()
     mixed = accepted = 0
     try:
-        with ModbusRobot(modbus_map, "127.0.0.1", modbus_link.port,
-                         window_pause_s=0.003) as poller:
+        with ModbusRobot(modbus_map, "127.0.0.1", modbus_link.port, window_pause_s=0.003) as poller:
             deadline = time.monotonic() + 20.0
             while (mixed < 5 or accepted < 5) and time.monotonic() < deadline:
                 image = poller.read_image()
@@ -360,18 +393,32 @@ def _yaml_addresses() -> dict[str, tuple[int, str, float]]:
     slots = data["slots"]
     for i in range(slots["count"]):
         for f in slots["fields"]:
-            out[f"parcels[{i}].{f['name']}"] = (slots["address"] + i * slots["stride"]
-                                                + f["offset"], f["type"],
-                                                float(f.get("scale", 1)))
+            out[f"parcels[{i}].{f['name']}"] = (
+                slots["address"] + i * slots["stride"] + f["offset"],
+                f["type"],
+                float(f.get("scale", 1)),
+            )
     return out
 
 
 def _expected(job: int) -> dict[str, object]:
     values: dict[str, object] = {
-        "state": 1, "fault_code": 0, "request_error": 0, "picked_ack": 0, "trigger": 0,
-        "job_id": job, "picked": 0, "fault_reset": 0, "result_job_id": job, "result_seq": 1,
-        "verdict": 1, "reason_code": 1, "reason_parcel": 0, "parcel_count": 3,
-        "pallet_id": "EPAL-DOC-42"}
+        "state": 1,
+        "fault_code": 0,
+        "request_error": 0,
+        "picked_ack": 0,
+        "trigger": 0,
+        "job_id": job,
+        "picked": 0,
+        "fault_reset": 0,
+        "result_job_id": job,
+        "result_seq": 1,
+        "verdict": 1,
+        "reason_code": 1,
+        "reason_parcel": 0,
+        "parcel_count": 3,
+        "pallet_id": "EPAL-DOC-42",
+    }
     for i in range(20):
         p = KNOWN.parcels[i] if i < 3 else None
         values[f"parcels[{i}].index"] = i + 1 if p else 0
@@ -382,7 +429,8 @@ def _expected(job: int) -> dict[str, object]:
 
 
 def test_every_field_read_by_its_documented_address(
-        modbus_link: ModbusServerLink, modbus_map: RegisterMap) -> None:
+    modbus_link: ModbusServerLink, modbus_map: RegisterMap
+) -> None:
     """The markdown table, the YAML and the live server agree on every field."""
     table = _table_rows(map_markdown(modbus_map, ["fields"]))
     yml = _yaml_addresses()
@@ -403,10 +451,17 @@ def test_every_field_read_by_its_documented_address(
                     raw = ModbusClientMixin.convert_from_registers(rr.registers, DT.STRING)
                     assert str(raw).rstrip("\x00") == expected[name]
                     continue
-                dtype = {"bool": DT.UINT16, "uint16": DT.UINT16, "int16": DT.INT16,
-                         "uint32": DT.UINT32, "int32": DT.INT32, "float32": DT.FLOAT32}[ftype]
-                raw = ModbusClientMixin.convert_from_registers(rr.registers, dtype,
-                                                               word_order="big")
+                dtype = {
+                    "bool": DT.UINT16,
+                    "uint16": DT.UINT16,
+                    "int16": DT.INT16,
+                    "uint32": DT.UINT32,
+                    "int32": DT.INT32,
+                    "float32": DT.FLOAT32,
+                }[ftype]
+                raw = ModbusClientMixin.convert_from_registers(
+                    rr.registers, dtype, word_order="big"
+                )
                 value = raw * scale  # type: ignore[operator]
                 if name == "heartbeat":
                     assert value >= 1
@@ -429,9 +484,13 @@ MBPOLL = shutil.which("mbpoll")
 
 def mbpoll(port: int, *args: str) -> subprocess.CompletedProcess[str]:
     assert MBPOLL is not None
-    return subprocess.run([MBPOLL, "-m", "tcp", "-a", "1", "-0", "-1", "-o", "2",
-                           "-p", str(port), *args], capture_output=True, text=True, timeout=20,
-                          check=False)
+    return subprocess.run(
+        [MBPOLL, "-m", "tcp", "-a", "1", "-0", "-1", "-o", "2", "-p", str(port), *args],
+        capture_output=True,
+        text=True,
+        timeout=20,
+        check=False,
+    )
 
 
 def mbpoll_read(port: int, address: int, count: int = 1, *opts: str) -> list[int]:
@@ -441,8 +500,9 @@ def mbpoll_read(port: int, address: int, count: int = 1, *opts: str) -> list[int
 
 
 @pytest.mark.skipif(MBPOLL is None, reason="Debian's mbpoll is not installed (.ci/run installs it)")
-def test_mbpoll_drives_the_handshake(cell: Cell, modbus_link: ModbusServerLink,
-                                     modbus_map: RegisterMap) -> None:
+def test_mbpoll_drives_the_handshake(
+    cell: Cell, modbus_link: ModbusServerLink, modbus_map: RegisterMap
+) -> None:
     port = modbus_link.port
     t, j = modbus_map["trigger"].address, modbus_map["job_id"].address
     assert j == t + 1

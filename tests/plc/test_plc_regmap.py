@@ -46,10 +46,17 @@ def test_flattened_json_has_the_spec_keys(modbus_map: RegisterMap, s7_map: Regis
     d = json.loads(json.dumps(modbus_map.to_dict()))
     assert d["protocol"] == "modbus" and d["unit_id"] == 1
     hb = next(f for f in d["fields"] if f["name"] == "heartbeat")
-    assert {k: hb[k] for k in ("table", "address", "type", "scale", "unit", "access",
-                               "word_order")} == {
-        "table": "holding", "address": 0, "type": "uint16", "scale": 1, "unit": "",
-        "access": "read", "word_order": "big"}
+    assert {
+        k: hb[k] for k in ("table", "address", "type", "scale", "unit", "access", "word_order")
+    } == {
+        "table": "holding",
+        "address": 0,
+        "type": "uint16",
+        "scale": 1,
+        "unit": "",
+        "access": "read",
+        "word_order": "big",
+    }
     x = next(f for f in d["fields"] if f["name"] == "parcels[0].x")
     assert (x["type"], x["scale"], x["unit"]) == ("int32", 0.1, "mm")
     s = s7_map.to_dict()
@@ -116,9 +123,11 @@ MODBUS_CASES = [
 ]
 
 
-@pytest.mark.parametrize(("path", "value", "message"), MODBUS_CASES,
-                         ids=[c[0] + "=" + str(c[1] if c[1] is not _DELETE else "deleted")
-                              for c in MODBUS_CASES])
+@pytest.mark.parametrize(
+    ("path", "value", "message"),
+    MODBUS_CASES,
+    ids=[c[0] + "=" + str(c[1] if c[1] is not _DELETE else "deleted") for c in MODBUS_CASES],
+)
 def test_malformed_modbus_map_names_file_and_field(path: str, value: Any, message: str) -> None:
     data = _set(raw(MODBUS_MAP), path, value)
     with pytest.raises(PlcMapError, match=message) as info:
@@ -127,8 +136,12 @@ def test_malformed_modbus_map_names_file_and_field(path: str, value: Any, messag
 
 
 S7_CASES = [
-    ("fields.4.offset", 0, r"heartbeat \(offset 0\) overlaps trigger \(offset 0 bit 0\): keep "
-                           r"PLC-owned and appliance-owned data in separate bytes"),
+    (
+        "fields.4.offset",
+        0,
+        r"heartbeat \(offset 0\) overlaps trigger \(offset 0 bit 0\): keep "
+        r"PLC-owned and appliance-owned data in separate bytes",
+    ),
     ("fields.2.offset", 3, r"job_id\): offset: a uint16 starts at an even byte"),
     ("fields.1.bit", 0, r"fault_reset \(offset 0 bit 0\) overlaps trigger"),
     ("fields.0.bit", 8, r"trigger\): bit: must be in \[0, 7\]"),
@@ -138,8 +151,9 @@ S7_CASES = [
 ]
 
 
-@pytest.mark.parametrize(("path", "value", "message"), S7_CASES,
-                         ids=[c[0] + "=" + str(c[1]) for c in S7_CASES])
+@pytest.mark.parametrize(
+    ("path", "value", "message"), S7_CASES, ids=[c[0] + "=" + str(c[1]) for c in S7_CASES]
+)
 def test_malformed_s7_map_names_file_and_field(path: str, value: Any, message: str) -> None:
     data = _set(raw(S7_MAP), path, value)
     with pytest.raises(PlcMapError, match=message):
@@ -168,8 +182,7 @@ def test_appliance_fields_are_never_bits() -> None:
     """The appliance writes whole bytes only, so it can never clobber a PLC bit."""
     from edge.plc.regmap import APPLIANCE_FIELDS, SLOT_FIELDS
 
-    assert all("bool" not in types for types in (*APPLIANCE_FIELDS.values(),
-                                                 *SLOT_FIELDS.values()))
+    assert all("bool" not in types for types in (*APPLIANCE_FIELDS.values(), *SLOT_FIELDS.values()))
 
 
 def test_duplicate_names_are_refused() -> None:

@@ -48,19 +48,20 @@ def test_plc_cycle_trigger_result_picked(s7_cell: Cell, s7_plc: S7Plc) -> None:
     assert s7_plc.read("state") == StateCode.READY
 
 
-def test_the_appliance_never_writes_a_plc_byte(s7_cell: Cell, s7_plc: S7Plc,
-                                               s7_map: RegisterMap) -> None:
+def test_the_appliance_never_writes_a_plc_byte(
+    s7_cell: Cell, s7_plc: S7Plc, s7_map: RegisterMap
+) -> None:
     plc_bytes = range(0, max(f.end for f in s7_map.owned_by_plc()))
     s7_plc.request(1)
     s7_plc.write_field("job_id", 2)
     s7_plc.write_field("picked", 0)
     s7_plc.write_bytes(0, bytes([0b11111100, 0xAB]))  # its spare bits (trigger, reset off)
-    before = bytes(s7_plc.memory[plc_bytes.start:plc_bytes.stop])
+    before = bytes(s7_plc.memory[plc_bytes.start : plc_bytes.stop])
     beat = s7_plc.read("heartbeat")
     s7_plc.wait_for(["heartbeat"], lambda v: v["heartbeat"] != beat, 5.0, "heartbeat")
     s7_cell.link.fault(211)
     s7_plc.wait_for(["state"], lambda v: v["state"] == StateCode.FAULT, 5.0, "fault state")
-    assert bytes(s7_plc.memory[plc_bytes.start:plc_bytes.stop]) == before
+    assert bytes(s7_plc.memory[plc_bytes.start : plc_bytes.stop]) == before
 
 
 def test_plc_away_and_back_gets_the_whole_image_again(s7_cell: Cell, s7_plc: S7Plc) -> None:
@@ -70,8 +71,12 @@ def test_plc_away_and_back_gets_the_whole_image_again(s7_cell: Cell, s7_plc: S7P
     s7_cell.wait_event(PlcLost)
     s7_plc.start(fresh=True)  # a restarted PLC: its DB is zeroed
     s7_cell.wait_event(PlcBack)
-    values = s7_plc.wait_for(["state", "result_job_id", "verdict"],
-                             lambda v: v["state"] == StateCode.READY, 5.0, "state ready")
+    values = s7_plc.wait_for(
+        ["state", "result_job_id", "verdict"],
+        lambda v: v["state"] == StateCode.READY,
+        5.0,
+        "state ready",
+    )
     assert (values["result_job_id"], values["verdict"]) == (1, VerdictCode.OK)
     beat = s7_plc.read("heartbeat")
     s7_plc.wait_for(["heartbeat"], lambda v: v["heartbeat"] != beat, 5.0, "heartbeat")
@@ -109,11 +114,14 @@ def test_heartbeat_stops_when_the_cycle_stops(s7_cell: Cell, s7_plc: S7Plc) -> N
 
 
 def test_every_db_state_between_writes_is_one_result_or_marked_invalid(
-        s7_link: S7ClientLink, s7_plc: S7Plc, s7_map: RegisterMap) -> None:
+    s7_link: S7ClientLink, s7_plc: S7Plc, s7_map: RegisterMap
+) -> None:
     """Block and header are separate DB writes: every state in between shows job id 0."""
+
     def answer(job: int) -> Detection:  # every value of result k says k
-        parcels = tuple(ParcelResult(f"P{i}", True, True, float(job), 10.0 * i, 900.0, 0.0)
-                        for i in range(20))
+        parcels = tuple(
+            ParcelResult(f"P{i}", True, True, float(job), 10.0 * i, 900.0, 0.0) for i in range(20)
+        )
         return Detection(f"S7-{job}", Verdict.OK, (), parcels)
 
     cell = Cell(s7_link, answer=answer).start()

@@ -31,10 +31,12 @@ def rig(field: TagField) -> Iterator[Callable[..., Started]]:
     opened: list[tuple[EmulatorServer, TagReader | None]] = []
     before = set(threading.enumerate())
 
-    def start(protocol: str, *, transport: str = "pty", device: dict | None = None,
-              **config: object) -> Started:
-        server = EmulatorServer(make_device(protocol, field, **(device or {})),
-                                transport=transport).start()  # type: ignore[arg-type]
+    def start(
+        protocol: str, *, transport: str = "pty", device: dict | None = None, **config: object
+    ) -> Started:
+        server = EmulatorServer(
+            make_device(protocol, field, **(device or {})), transport=transport
+        ).start()  # type: ignore[arg-type]
         opened.append((server, None))
         settings = {"protocol": protocol, "port": server.url, "timeout_s": 1.0, **config}
         reader = open_reader(build(RfidConfig, settings, "<test>", "rfid"))

@@ -28,13 +28,16 @@ def test_crc_standard_check_value() -> None:
     assert crc16_mcrf4xx(b"123456789") == 0x6F91
 
 
-@pytest.mark.parametrize("body, frame", [
-    ("04 00 01", "04 00 01 DB 4B"),
-    ("04 FF 01", "04 FF 01 1B B4"),
-    ("05 00 01 FB", "05 00 01 FB F2 3D"),
-    ("07 FF B0 01 00", "07 FF B0 01 00 1C 56"),
-    (CAPTURED[:-2].hex(), CAPTURED.hex()),
-])
+@pytest.mark.parametrize(
+    "body, frame",
+    [
+        ("04 00 01", "04 00 01 DB 4B"),
+        ("04 FF 01", "04 FF 01 1B B4"),
+        ("05 00 01 FB", "05 00 01 FB F2 3D"),
+        ("07 FF B0 01 00", "07 FF B0 01 00 1C 56"),
+        (CAPTURED[:-2].hex(), CAPTURED.hex()),
+    ],
+)
 def test_crc_vectors(body: str, frame: str) -> None:
     assert with_crc(h(body)) == h(frame)
     assert crc16_mcrf4xx(h(frame)) == 0
@@ -43,7 +46,8 @@ def test_crc_vectors(body: str, frame: str) -> None:
 def test_chafon_commands_match_vectors() -> None:
     assert chafon.encode_command(chafon.CMD_INVENTORY) == h("04 00 01 DB 4B")
     assert chafon.encode_command(chafon.CMD_INVENTORY, address=chafon.BROADCAST) == h(
-        "04 FF 01 1B B4")
+        "04 FF 01 1B B4"
+    )
 
 
 def test_chafon_captured_response() -> None:
@@ -130,8 +134,12 @@ def test_feig_inventory_round_trip(records: list[feig.Transponder]) -> None:
 # ---------------------------------------------------------------- garbage and splits
 
 
-@given(before=st.binary(max_size=40), after=st.binary(max_size=40),
-       cuts=st.lists(st.integers(0, 200), max_size=6), epcs=st.lists(epc, min_size=1, max_size=3))
+@given(
+    before=st.binary(max_size=40),
+    after=st.binary(max_size=40),
+    cuts=st.lists(st.integers(0, 200), max_size=6),
+    epcs=st.lists(epc, min_size=1, max_size=3),
+)
 @FUZZ
 def test_scanner_finds_the_frame_in_garbage_and_pieces(
     before: bytes, after: bytes, cuts: list[int], epcs: list[bytes]
@@ -151,8 +159,10 @@ def test_scanner_finds_the_frame_in_garbage_and_pieces(
 @given(st.binary(max_size=300))
 @FUZZ
 def test_garbage_yields_only_crc_valid_frames_and_clean_errors(noise: bytes) -> None:
-    for scanner, decode in ((chafon.response_scanner(), chafon.decode_response),
-                            (feig.response_scanner(), feig.decode_response)):
+    for scanner, decode in (
+        (chafon.response_scanner(), chafon.decode_response),
+        (feig.response_scanner(), feig.decode_response),
+    ):
         for frame in scanner.feed(noise):
             assert crc_ok(frame)
             try:
@@ -167,8 +177,10 @@ def test_garbage_yields_only_crc_valid_frames_and_clean_errors(noise: bytes) -> 
 @given(st.binary(max_size=64))
 @FUZZ
 def test_inventory_parsers_reject_malformed_data_cleanly(data: bytes) -> None:
-    for parse, encode in ((chafon.parse_inventory, chafon.encode_inventory),
-                          (feig.parse_inventory, feig.encode_inventory)):
+    for parse, encode in (
+        (chafon.parse_inventory, chafon.encode_inventory),
+        (feig.parse_inventory, feig.encode_inventory),
+    ):
         try:
             parsed = parse(data)
         except RfidError:
@@ -199,12 +211,15 @@ def test_scanner_buffer_is_bounded() -> None:
     assert scanner.pending <= 2048
 
 
-@pytest.mark.parametrize("data, message", [
-    (b"", "without a tag count"),
-    (h("02 03 AA BB CC"), "ends before tag 2"),
-    (h("01 05 AA"), "claims 5 bytes"),
-    (h("01 01 AA BB"), "1 bytes after"),
-])
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        (b"", "without a tag count"),
+        (h("02 03 AA BB CC"), "ends before tag 2"),
+        (h("01 05 AA"), "claims 5 bytes"),
+        (h("01 01 AA BB"), "1 bytes after"),
+    ],
+)
 def test_chafon_inventory_errors(data: bytes, message: str) -> None:
     with pytest.raises(RfidError, match=message):
         chafon.parse_inventory(data)

@@ -87,8 +87,7 @@ def test_reader_that_stops_answering_times_out(rig, protocol: str) -> None:
 
 
 @pytest.mark.parametrize("protocol", ["chafon", "feig"])
-def test_reader_that_stops_mid_frame_times_out_with_the_partial_frame(rig,
-                                                                     protocol: str) -> None:
+def test_reader_that_stops_mid_frame_times_out_with_the_partial_frame(rig, protocol: str) -> None:
     server, reader = rig(protocol)
     server.faults = Faults(split_gap_s=0.25)  # a few bytes, then too long a pause
     with pytest.raises(RfidTimeoutError, match="incomplete frame"):
@@ -101,14 +100,18 @@ def test_silent_scan_mode_line_reader_means_no_tag(rig) -> None:
     assert reader.read(timeout=0.3).tag_id is None
 
 
-@pytest.mark.parametrize("protocol, status, message", [
-    ("chafon", 0xFA, "poor link"),
-    ("chafon", 0xF8, "antenna error"),
-    ("feig", 0x83, "RF communication error"),
-    ("line", 3, "NAK #03"),
-])
-def test_error_statuses_are_faults_not_no_tag(rig, protocol: str, status: int,
-                                              message: str) -> None:
+@pytest.mark.parametrize(
+    "protocol, status, message",
+    [
+        ("chafon", 0xFA, "poor link"),
+        ("chafon", 0xF8, "antenna error"),
+        ("feig", 0x83, "RF communication error"),
+        ("line", 3, "NAK #03"),
+    ],
+)
+def test_error_statuses_are_faults_not_no_tag(
+    rig, protocol: str, status: int, message: str
+) -> None:
     server, reader = rig(protocol)
     server.faults = Faults(error_status=status)
     with pytest.raises(RfidError, match=message):
@@ -131,8 +134,10 @@ def test_chafon_one_tag_seen_in_two_frames_is_one_tag(rig) -> None:
 
 
 def test_chafon_confirms_the_variant_on_connect(field: TagField) -> None:
-    with EmulatorServer(make_device("chafon", field, reader_type=0x0C)) as server, \
-            pytest.raises(RfidInitError, match="UHFReader288"):
+    with (
+        EmulatorServer(make_device("chafon", field, reader_type=0x0C)) as server,
+        pytest.raises(RfidInitError, match="UHFReader288"),
+    ):
         open_reader(RfidConfig(protocol="chafon", port=server.url))
 
 
@@ -150,10 +155,13 @@ def test_chafon_silent_on_connect_is_an_init_error(field: TagField) -> None:
 
 
 def test_chafon_wrong_address_is_not_answered(field: TagField) -> None:
-    with EmulatorServer(make_device("chafon", field, address=3)) as server, \
-            pytest.raises(RfidInitError):
-        open_reader(RfidConfig(protocol="chafon", port=server.url, address=0,
-                               connect_timeout_s=0.2))
+    with (
+        EmulatorServer(make_device("chafon", field, address=3)) as server,
+        pytest.raises(RfidInitError),
+    ):
+        open_reader(
+            RfidConfig(protocol="chafon", port=server.url, address=0, connect_timeout_s=0.2)
+        )
 
 
 def test_feig_more_data_is_followed(rig, field: TagField) -> None:
@@ -201,18 +209,30 @@ def test_line_scan_mode_never_returns_a_truncated_id(rig) -> None:
 def test_line_prefix_suffix_and_trigger(rig, field: TagField) -> None:
     framing = {"terminator": b"\x03", "trigger": b"READ\r"}
     from edge.rfid.line import LineFormat
-    _, reader = rig("line", device={**framing, "line_format": LineFormat(
-        prefix=b"\x02", suffix=b";", no_tag=b"NOREAD")},
-        line={"terminator": r"\x03", "prefix": r"\x02", "suffix": ";",
-              "trigger": r"READ\r", "no_tag": "NOREAD"})
+
+    _, reader = rig(
+        "line",
+        device={
+            **framing,
+            "line_format": LineFormat(prefix=b"\x02", suffix=b";", no_tag=b"NOREAD"),
+        },
+        line={
+            "terminator": r"\x03",
+            "prefix": r"\x02",
+            "suffix": ";",
+            "trigger": r"READ\r",
+            "no_tag": "NOREAD",
+        },
+    )
     assert reader.read().tag_id == TAG
     field.clear()
     assert reader.read().tag_id is None  # the reader said NOREAD
 
 
 def test_line_trigger_without_answer_is_a_timeout(rig) -> None:
-    server, reader = rig("line", device={"trigger": b"T"},
-                         line={"trigger": "T", "no_tag": "NOREAD"})
+    server, reader = rig(
+        "line", device={"trigger": b"T"}, line={"trigger": "T", "no_tag": "NOREAD"}
+    )
     server.faults = Faults(silent=True)
     with pytest.raises(RfidTimeoutError, match="trigger"):
         reader.read(timeout=0.3)

@@ -26,8 +26,7 @@ def test_rfid_read_prints_the_tag(protocol: str, capsys: pytest.CaptureFixture[s
 @pytest.mark.parametrize("protocol", ["chafon", "feig", "line"])
 def test_rfid_read_no_tag_exits_1(protocol: str, capsys: pytest.CaptureFixture[str]) -> None:
     with EmulatorServer(make_device(protocol, TagField())) as server:
-        code = main(["rfid-read", "--port", server.url, "--protocol", protocol,
-                     "--timeout", "0.3"])
+        code = main(["rfid-read", "--port", server.url, "--protocol", protocol, "--timeout", "0.3"])
     out = capsys.readouterr()
     assert code == 1
     assert out.out == ""
@@ -43,21 +42,27 @@ def test_rfid_read_faults_exit_2_with_one_line(capsys: pytest.CaptureFixture[str
     assert err.count("\n") == 1 and "2 tags in the field" in err
 
 
-def test_rfid_read_config_file_and_overrides(tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_rfid_read_config_file_and_overrides(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     with EmulatorServer(make_device("line", TagField("EPAL-000123"))) as server:
         config = tmp_path / "edge.yaml"
-        config.write_text(f"rfid:\n  protocol: line\n  port: {server.url}\n"
-                          "  id_pattern: 'EPAL-[0-9]{6}'\n  line: {terminator: '\\r\\n'}\n")
+        config.write_text(
+            f"rfid:\n  protocol: line\n  port: {server.url}\n"
+            "  id_pattern: 'EPAL-[0-9]{6}'\n  line: {terminator: '\\r\\n'}\n"
+        )
         assert main(["rfid-read", "--config", str(config)]) == 0
         assert capsys.readouterr().out == "EPAL-000123\n"
-        assert main(["rfid-read", "--config", str(config), "--id-pattern", "X.*",
-                     "--timeout", "0.5"]) == 2
+        assert (
+            main(["rfid-read", "--config", str(config), "--id-pattern", "X.*", "--timeout", "0.5"])
+            == 2
+        )
         assert "not a pallet tag" in capsys.readouterr().err
 
 
-def test_rfid_read_bad_config_names_the_key(tmp_path: Path,
-                                            capsys: pytest.CaptureFixture[str]) -> None:
+def test_rfid_read_bad_config_names_the_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     config = tmp_path / "edge.yaml"
     config.write_text("rfid:\n  protocol: line\n  port: loop://\n  timeout_s: 0\n")
     assert main(["rfid-read", "--config", str(config)]) == 2
@@ -75,9 +80,21 @@ def test_emulator_process_and_rfid_read_process(tmp_path: Path) -> None:
     tags.write_text(TAG + "\n")
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     emulator = subprocess.Popen(
-        [sys.executable, "-m", "edge", "rfid-emulator", "--protocol", "feig",
-         "--tags-file", str(tags)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        [
+            sys.executable,
+            "-m",
+            "edge",
+            "rfid-emulator",
+            "--protocol",
+            "feig",
+            "--tags-file",
+            str(tags),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     try:
         assert emulator.stdout is not None
         url = emulator.stdout.readline().strip()
@@ -85,8 +102,23 @@ def test_emulator_process_and_rfid_read_process(tmp_path: Path) -> None:
 
         def read() -> subprocess.CompletedProcess[str]:
             return subprocess.run(
-                [sys.executable, "-m", "edge", "rfid-read", "--port", url, "--protocol", "feig",
-                 "--timeout", "1"], capture_output=True, text=True, timeout=60, env=env)
+                [
+                    sys.executable,
+                    "-m",
+                    "edge",
+                    "rfid-read",
+                    "--port",
+                    url,
+                    "--protocol",
+                    "feig",
+                    "--timeout",
+                    "1",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=60,
+                env=env,
+            )
 
         first = read()
         assert (first.returncode, first.stdout) == (0, TAG + "\n"), first.stderr

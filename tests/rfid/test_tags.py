@@ -88,8 +88,10 @@ def test_overlong_line_is_dropped_and_resynced() -> None:
     assert decoder.feed(b"BBBB\r\nE004\r\n") == [b"E004"]
 
 
-@given(st.lists(st.text("0123456789ABCDEF", min_size=1, max_size=24), max_size=5),
-       st.lists(st.integers(0, 200), max_size=6))
+@given(
+    st.lists(st.text("0123456789ABCDEF", min_size=1, max_size=24), max_size=5),
+    st.lists(st.integers(0, 200), max_size=6),
+)
 @settings(max_examples=100, deadline=None)
 def test_line_round_trip_in_pieces(ids: list[str], cuts: list[int]) -> None:
     fmt = LineFormat(prefix=b"\x02", suffix=b"")
@@ -103,14 +105,17 @@ def test_line_round_trip_in_pieces(ids: list[str], cuts: list[int]) -> None:
     assert [fmt.classify(line) for line in lines] == [(LineKind.TAG, i) for i in ids]
 
 
-@pytest.mark.parametrize("line, kind, text", [
-    (b"xTE004\r", LineKind.TAG, "E004"),
-    (b"E004", LineKind.NOISE, "E004"),  # the prefix is missing
-    (b"NAK #03", LineKind.ERROR, "NAK #03"),
-    (b"NOREAD", LineKind.NO_TAG, "NOREAD"),
-    (b"xT\xfe\xff", LineKind.NOISE, "xT\\xfe\\xff"),
-    (b"xT", LineKind.NOISE, "xT"),
-])
+@pytest.mark.parametrize(
+    "line, kind, text",
+    [
+        (b"xTE004\r", LineKind.TAG, "E004"),
+        (b"E004", LineKind.NOISE, "E004"),  # the prefix is missing
+        (b"NAK #03", LineKind.ERROR, "NAK #03"),
+        (b"NOREAD", LineKind.NO_TAG, "NOREAD"),
+        (b"xT\xfe\xff", LineKind.NOISE, "xT\\xfe\\xff"),
+        (b"xT", LineKind.NOISE, "xT"),
+    ],
+)
 def test_classify(line: bytes, kind: LineKind, text: str) -> None:
     fmt = LineFormat(prefix=b"xT", no_tag=b"NOREAD")
     assert fmt.classify(line) == (kind, text)

@@ -21,8 +21,12 @@ ID = "EPAL-000123"
 
 
 def _writer(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, str(WRITER), *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, str(WRITER), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def test_two_processes_picking_the_same_pallet(db_path: Path) -> None:
@@ -48,8 +52,9 @@ def test_two_processes_picking_the_same_pallet(db_path: Path) -> None:
 
 
 @pytest.mark.parametrize("commits_before_kill", [1, 7, 25])
-def test_kill_9_during_writes_keeps_the_last_committed_state(db_path: Path,
-                                                             commits_before_kill: int) -> None:
+def test_kill_9_during_writes_keeps_the_last_committed_state(
+    db_path: Path, commits_before_kill: int
+) -> None:
     model = make_model(ID, layers=4)
     with SqliteStore(db_path) as store:
         store.import_models([model])

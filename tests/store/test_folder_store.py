@@ -41,9 +41,13 @@ def test_ids_that_cannot_be_file_names(folder: Path, bad_id: str) -> None:
 
 def test_corrupt_file_is_corrupt_not_missing(folder: Path) -> None:
     (folder / "EPAL-3.yaml").write_text(
-        "pallet_id: EPAL-3\nparcels:\n  - {id: A, size_mm: [1, 2]}\n")
-    with pytest.raises(StoredModelCorruptError, match=r"EPAL-3.yaml: parcel A \(parcels\[0\]\)"
-                                                      r"\.center_mm: missing"):
+        "pallet_id: EPAL-3\nparcels:\n  - {id: A, size_mm: [1, 2]}\n"
+    )
+    with pytest.raises(
+        StoredModelCorruptError,
+        match=r"EPAL-3.yaml: parcel A \(parcels\[0\]\)"
+        r"\.center_mm: missing",
+    ):
         YamlFolderStore(folder).get("EPAL-3")
 
 
@@ -63,17 +67,21 @@ def test_entries_list_unreadable_files_too(folder: Path) -> None:
     (folder / "BROKEN.yaml").write_text("pallet_id: [")
     entries = YamlFolderStore(folder).entries()
     assert [(e.pallet_id, e.parcels, bool(e.problem)) for e in entries] == [
-        ("BROKEN", 0, True), ("EPAL-1", 6, False), ("EPAL-2", 12, False)]
+        ("BROKEN", 0, True),
+        ("EPAL-1", 6, False),
+        ("EPAL-2", 12, False),
+    ]
 
 
 def test_writes_are_refused(folder: Path) -> None:
     store = YamlFolderStore(folder)
     model = make_model("EPAL-1")
-    for write in (lambda: store.import_models([model]),
-                  lambda: store.mark_picked("EPAL-1", "L1-A1", expected_version=1),
-                  lambda: store.record_detection("EPAL-1", make_detection(model),
-                                                 expected_version=1),
-                  lambda: store.delete("EPAL-1")):
+    for write in (
+        lambda: store.import_models([model]),
+        lambda: store.mark_picked("EPAL-1", "L1-A1", expected_version=1),
+        lambda: store.record_detection("EPAL-1", make_detection(model), expected_version=1),
+        lambda: store.delete("EPAL-1"),
+    ):
         with pytest.raises(StoreReadOnlyError, match="read-only"):
             write()
 

@@ -71,8 +71,9 @@ def test_stale_version_is_a_conflict(store: SqliteStore) -> None:
     with pytest.raises(StoreConflictError, match="version 2, not 1"):
         store.mark_picked(ID, "L1-A2", expected_version=seen_by_b.version)
     with pytest.raises(StoreConflictError):
-        store.record_detection(ID, make_detection(seen_by_b.current),
-                               expected_version=seen_by_b.version)
+        store.record_detection(
+            ID, make_detection(seen_by_b.current), expected_version=seen_by_b.version
+        )
     assert store.get(ID).picked == ("L1-A1",)
 
 
@@ -89,8 +90,9 @@ def test_emptied_pallet_is_empty_not_missing(store: SqliteStore) -> None:
 def test_detection_is_the_corrected_scheme(store: SqliteStore) -> None:
     store.import_models([make_model(ID)])
     record = store.get(ID)
-    record = store.record_detection(ID, make_detection(record.current, dx_mm=4.0),
-                                    expected_version=record.version)
+    record = store.record_detection(
+        ID, make_detection(record.current, dx_mm=4.0), expected_version=record.version
+    )
     record = store.mark_picked(ID, "L1-A1", expected_version=record.version)
     again = store.get(ID)
     assert again.detection is not None and again.detected_at is not None
@@ -158,7 +160,9 @@ def test_entries(store: SqliteStore) -> None:
     store.mark_picked("A", "L2-A1", expected_version=1)
     entries = store.entries()
     assert [(e.pallet_id, e.version, e.parcels, e.picked) for e in entries] == [
-        ("A", 2, 12, 1), ("B", 1, 6, 0)]
+        ("A", 2, 12, 1),
+        ("B", 1, 6, 0),
+    ]
 
 
 def test_state_survives_reopening(db_path: Path) -> None:
@@ -185,16 +189,22 @@ def _corrupt(db_path: Path, sql: str) -> None:
     raw.close()
 
 
-@pytest.mark.parametrize("sql, field", [
-    ("UPDATE pallets SET nominal = '{not json'", "nominal model"),
-    ("UPDATE pallets SET nominal = json_set(nominal, '$.parcels[0].size_mm[0]', -4)",
-     "size_mm[0]"),
-    ("UPDATE pallets SET picks = '[{\"id\": \"Z9\", \"at\": 0}]'", "picked parcels"),
-    ("UPDATE pallets SET detection = '{\"verdict\": \"MAYBE\"}'", "detection"),
-    ("UPDATE pallets SET pallet_id = 'OTHER'", "is for pallet EPAL-000123"),
-])
-def test_corrupt_rows_are_reported_never_guessed(db_path: Path, store: SqliteStore, sql: str,
-                                                 field: str) -> None:
+@pytest.mark.parametrize(
+    "sql, field",
+    [
+        ("UPDATE pallets SET nominal = '{not json'", "nominal model"),
+        (
+            "UPDATE pallets SET nominal = json_set(nominal, '$.parcels[0].size_mm[0]', -4)",
+            "size_mm[0]",
+        ),
+        ('UPDATE pallets SET picks = \'[{"id": "Z9", "at": 0}]\'', "picked parcels"),
+        ('UPDATE pallets SET detection = \'{"verdict": "MAYBE"}\'', "detection"),
+        ("UPDATE pallets SET pallet_id = 'OTHER'", "is for pallet EPAL-000123"),
+    ],
+)
+def test_corrupt_rows_are_reported_never_guessed(
+    db_path: Path, store: SqliteStore, sql: str, field: str
+) -> None:
     store.import_models([make_model(ID)])
     _corrupt(db_path, sql)
     pallet = "OTHER" if "pallet_id" in sql else ID

@@ -32,20 +32,25 @@ def run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
     return code, out.out, out.err
 
 
-def test_import_list_show_export_delete(tmp_path: Path, files: list[Path],
-                                        capsys: pytest.CaptureFixture[str]) -> None:
+def test_import_list_show_export_delete(
+    tmp_path: Path, files: list[Path], capsys: pytest.CaptureFixture[str]
+) -> None:
     db = str(tmp_path / "m.sqlite3")
     code, out, _ = run(capsys, "models", "import", str(files[0].parent), "--store", db)
     assert code == 0 and out.count("added (version 1, 6 parcels)") == 3
 
     code, out, _ = run(capsys, "models", "list", "--store", db)
     assert code == 0 and [line.split()[0] for line in out.splitlines()[1:]] == [
-        "EPAL-0", "EPAL-1", "EPAL-2"]
+        "EPAL-0",
+        "EPAL-1",
+        "EPAL-2",
+    ]
 
     with SqliteStore(db) as store:
         record = store.get("EPAL-1")
-        record = store.record_detection("EPAL-1", make_detection(record.current),
-                                        expected_version=1)
+        record = store.record_detection(
+            "EPAL-1", make_detection(record.current), expected_version=1
+        )
         store.mark_picked("EPAL-1", "L1-A1", expected_version=record.version)
 
     code, out, _ = run(capsys, "models", "show", "EPAL-1", "--store", db)
@@ -84,16 +89,19 @@ def test_malformed_file_names_file_and_field_and_imports_nothing(
     assert run(capsys, "models", "list", "--store", db)[2].endswith("no models stored\n")
 
 
-def test_same_pallet_in_two_files(tmp_path: Path, files: list[Path],
-                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_same_pallet_in_two_files(
+    tmp_path: Path, files: list[Path], capsys: pytest.CaptureFixture[str]
+) -> None:
     save_model(make_model("EPAL-0"), files[0].parent / "copy.yaml")
-    code, _, err = run(capsys, "models", "import", str(files[0].parent),
-                       "--store", str(tmp_path / "m.sqlite3"))
+    code, _, err = run(
+        capsys, "models", "import", str(files[0].parent), "--store", str(tmp_path / "m.sqlite3")
+    )
     assert code == 2 and "EPAL-0 is also in" in err
 
 
-def test_changed_model_needs_replace(tmp_path: Path, files: list[Path],
-                                     capsys: pytest.CaptureFixture[str]) -> None:
+def test_changed_model_needs_replace(
+    tmp_path: Path, files: list[Path], capsys: pytest.CaptureFixture[str]
+) -> None:
     db = str(tmp_path / "m.sqlite3")
     run(capsys, "models", "import", str(files[0]), "--store", db)
     save_model(make_model("EPAL-0", shift_mm=-10), files[0])
@@ -105,8 +113,9 @@ def test_changed_model_needs_replace(tmp_path: Path, files: list[Path],
     assert "unchanged" in out
 
 
-def test_folder_store_and_config(tmp_path: Path, files: list[Path],
-                                 capsys: pytest.CaptureFixture[str]) -> None:
+def test_folder_store_and_config(
+    tmp_path: Path, files: list[Path], capsys: pytest.CaptureFixture[str]
+) -> None:
     folder = tmp_path / "models"
     folder.mkdir()
     save_model(make_model("EPAL-7"), folder / "EPAL-7.yaml")

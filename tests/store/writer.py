@@ -1,11 +1,11 @@
 """A second process that writes to a store, for the concurrency and crash tests.
 
-    python writer.py picker DB PALLET PARCEL...   pick each parcel, retrying on conflicts;
-                                                   prints "conflicts N" at the end
-    python writer.py churn DB PALLET              record detections forever, printing each
-                                                   committed version (until killed)
-    python writer.py bulk DB PREFIX COUNT         import COUNT models in one transaction,
-                                                   printing "ready" just before it starts
+python writer.py picker DB PALLET PARCEL...   pick each parcel, retrying on conflicts;
+                                               prints "conflicts N" at the end
+python writer.py churn DB PALLET              record detections forever, printing each
+                                               committed version (until killed)
+python writer.py bulk DB PREFIX COUNT         import COUNT models in one transaction,
+                                               printing "ready" just before it starts
 """
 
 from __future__ import annotations
@@ -44,12 +44,18 @@ def churn(db: str, pallet_id: str) -> None:
             step += 1
             record = store.get(pallet_id)
             detection = Detection(
-                pallet_id, Verdict.OK, (),
-                tuple(ParcelResult(p.id, True, True, step % 1000, -step % 1000, 900.0,
-                                   0.1, 0.0, 0.0, 0.0, 1.0) for p in record.current.parcels),
-                {"total": float(step)})
-            written = store.record_detection(pallet_id, detection,
-                                             expected_version=record.version)
+                pallet_id,
+                Verdict.OK,
+                (),
+                tuple(
+                    ParcelResult(
+                        p.id, True, True, step % 1000, -step % 1000, 900.0, 0.1, 0.0, 0.0, 0.0, 1.0
+                    )
+                    for p in record.current.parcels
+                ),
+                {"total": float(step)},
+            )
+            written = store.record_detection(pallet_id, detection, expected_version=record.version)
             print(written.version, flush=True)
 
 
