@@ -13,6 +13,7 @@ from edge.detection.support import (
     LoadPose,
     ModelGeometry,
     height_bands,
+    moves,
     place,
     select_best,
     support_scores,
@@ -118,25 +119,14 @@ def coarse_fit(
         starts.append(initial_pose(geom, points, nominal).as_array())
     count, cost, ok = evaluate(np.array(starts))
     ok[0] = True  # the expected placement is always a legal start
-    pose = np.array(starts[select_best(count, cost, ok)])
+    pose = np.array(starts[int(select_best(count, cost, ok))])
 
     # Largest distance of a face corner from the pivot: a turn by rho moves edges this much.
     reach = float(np.hypot(*(corners_local - geom.pivot).T).max())
     tau, rho = coarse.tau_mm, np.radians(coarse.rho_deg)
     iterations = 0
     for iterations in range(1, coarse.max_iterations + 1):  # noqa: B007 - reported below
-        steps = np.array(
-            [
-                [0, 0, 0],
-                [tau, 0, 0],
-                [-tau, 0, 0],
-                [0, tau, 0],
-                [0, -tau, 0],
-                [0, 0, rho],
-                [0, 0, -rho],
-            ]
-        )
-        cands = pose[None, :] + steps
+        cands = pose[None, :] + moves(tau, rho)
         # Points further from every face edge than any candidate moves an edge keep their
         # status; they add the same to every candidate's score, so only the rest is scored.
         bound = tau + rho * reach + 1.0
@@ -145,7 +135,7 @@ def coarse_fit(
             cands, _near_edges(xy, bands, centers[0], yaws[0], geom.half, bound)
         )
         ok[0] = True
-        pose = cands[select_best(count, cost, ok)]
+        pose = cands[int(select_best(count, cost, ok))]
         tau *= coarse.tau_factor
         rho *= coarse.rho_factor
     final_count, _, _ = evaluate(pose[None, :])

@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from edge.detection.params import FineParams
 from edge.detection.preprocess import GroundCloud
-from edge.detection.support import ModelGeometry
+from edge.detection.support import ModelGeometry, moves, select_best
 from edge.geometry import FloatArray, rect_penetration, segments_hit_rect, to_local
 
 # Rays must cross an occluding box by this much to count as blocked (mm).
@@ -226,18 +226,7 @@ def fine_fit(
                 neighbours,
                 params.contact_tolerance_mm,
             )
-        # Candidates: stay, x ± tau, y ± tau (ground axes), yaw ± rho about the own centre.
-        steps = np.array(
-            [
-                [0, 0, 0],
-                [tau, 0, 0],
-                [-tau, 0, 0],
-                [0, tau, 0],
-                [0, -tau, 0],
-                [0, 0, rho],
-                [0, 0, -rho],
-            ]
-        )
+        steps = moves(tau, rho)  # yaw moves turn a face about its own centre
         cc = centers[idx][:, None, :] + steps[None, :, :2]  # (R, 7, 2)
         cy = yaws[idx][:, None] + steps[None, :, 2]  # (R, 7)
         count, cost = _candidate_support(
@@ -280,7 +269,7 @@ def fine_fit(
         allowed &= ~collides
         allowed[:, 0] = True
 
-        best = _select_rows(count, cost, allowed)
+        best = select_best(count, cost, allowed)
         new_c = centers.copy()
         new_y = yaws.copy()
         new_c[idx] = cc[np.arange(len(idx)), best]
@@ -394,15 +383,6 @@ def _gather(
         sel[k, : len(p)] = p
         mask[k, : len(p)] = True
     return pts[sel, 0], pts[sel, 1], np.abs(pts[sel, 2] - tops[idx][:, None]), mask
-
-
-def _select_rows(
-    count: NDArray[np.int_], cost: FloatArray, allowed: NDArray[np.bool_]
-) -> NDArray[np.intp]:
-    """Eq. 15 row by row: most support, then least cost, ties to the lowest index."""
-    c = np.where(allowed, count, -1)
-    top = c == c.max(axis=1, keepdims=True)
-    return np.argmin(np.where(top, cost, np.inf), axis=1)
 
 
 def _undo_collisions(

@@ -180,15 +180,35 @@ def support_scores(
     return hit.sum(axis=1), np.where(hit, best, 0.0).sum(axis=1)
 
 
-def select_best(count: NDArray[np.int_], cost: FloatArray, allowed: NDArray[np.bool_]) -> int:
-    """Eq. 15: most supporting points, then least cost; ties go to the first candidate.
+def moves(tau: float, rho: float) -> FloatArray:
+    """The paper's candidate moves (eqs. 10, 19), rows of (dx, dy, dyaw).
 
-    Candidate 0 is the current placement, so a tie keeps it (deterministic
-    where the paper picks at random). Returns -1 when nothing is allowed.
+    Stay, x ± tau, y ± tau (ground axes), yaw ± rho; the first row is the
+    current placement, so a tie keeps it.
     """
-    if not allowed.any():
-        return -1
+    return np.array(
+        [
+            [0, 0, 0],
+            [tau, 0, 0],
+            [-tau, 0, 0],
+            [0, tau, 0],
+            [0, -tau, 0],
+            [0, 0, rho],
+            [0, 0, -rho],
+        ],
+        dtype=float,
+    )
+
+
+def select_best(
+    count: NDArray[np.int_], cost: FloatArray, allowed: NDArray[np.bool_]
+) -> NDArray[np.intp]:
+    """Eq. 15 row by row: most supporting points, then least cost, ties to the first.
+
+    Each row holds one set of candidates, candidate 0 the current placement:
+    a tie keeps it (deterministic where the paper picks at random). The
+    caller allows candidate 0, so every row has a choice.
+    """
     c = np.where(allowed, count, -1)
-    top = c == c.max()
-    e = np.where(top, cost, np.inf)
-    return int(np.argmin(e))
+    top = c == c.max(axis=-1, keepdims=True)
+    return np.argmin(np.where(top, cost, np.inf), axis=-1)
