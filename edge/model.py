@@ -103,20 +103,25 @@ class PalletModel:
         return self.bases + self.sizes[:, 2]
 
     @cached_property
-    def visible(self) -> np.ndarray:
-        """(n,) bool: no other parcel lies on this one.
+    def covered_by(self) -> np.ndarray:
+        """(n, n) bool: parcel ``j`` lies on parcel ``i`` (row ``i``, column ``j``).
 
-        A parcel is covered when another parcel whose base is at or above its
-        top has a footprint overlapping its own by more than 1 mm.
+        It does when its base is at or above ``i``'s top and its footprint
+        overlaps ``i``'s by more than 1 mm.
         """
         n = len(self.parcels)
         if n == 0:
-            return np.zeros(0, dtype=bool)
+            return np.zeros((0, 0), dtype=bool)
         depth = _pairwise_penetration(self.centers, self.sizes, self.yaws)
         above = self.bases[None, :] >= self.tops[:, None] - CONTACT_TOLERANCE_MM
         covered = (depth > CONTACT_TOLERANCE_MM) & above
         np.fill_diagonal(covered, False)
-        return np.asarray(~covered.any(axis=1))
+        return covered
+
+    @cached_property
+    def visible(self) -> np.ndarray:
+        """(n,) bool: no other parcel lies on this one."""
+        return visible_among(self.covered_by, np.ones(len(self.parcels), dtype=bool))
 
     def without(self, removed: Sequence[str]) -> PalletModel:
         """The model with some parcels removed (e.g. picked by the robot)."""
@@ -126,6 +131,11 @@ class PalletModel:
             raise ModelError(f"{self.source}: no parcel with id {sorted(unknown)}")
         kept = tuple(p for p in self.parcels if p.id not in gone)
         return PalletModel(self.pallet_id, kept, self.pallet, self.source)
+
+
+def visible_among(covered_by: np.ndarray, present: np.ndarray) -> np.ndarray:
+    """Visibility when only the ``present`` parcels are there (see ``covered_by``)."""
+    return np.asarray(present & ~(covered_by & present[None, :]).any(axis=1))
 
 
 def _pairwise_penetration(centers: FloatArray, sizes: FloatArray, yaws: FloatArray) -> FloatArray:

@@ -18,8 +18,8 @@ from edge.detection.support import (
     select_best,
     support_scores,
 )
-from edge.geometry import FloatArray, rect_corners, rect_penetration
-from edge.model import CONTACT_TOLERANCE_MM
+from edge.geometry import FloatArray, rect_corners
+from edge.model import visible_among
 
 # Fraction of the highest points ignored when taking the cloud's upper bound r_z (eq. 9):
 # a few stray points must not decide whether a layer is there.
@@ -41,22 +41,6 @@ def discard_above_cloud(
     """Eq. 9: parcels whose top lies above ``r_z * (1 + upsilon)`` cannot be there."""
     r_z = float(np.quantile(z, UPPER_BOUND_QUANTILE)) if z.size else 0.0
     return geom.tops <= r_z * (1.0 + upsilon), r_z
-
-
-def visible_among(geom: ModelGeometry, kept: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """Visibility (spec definition) within the parcels that are kept."""
-    depth = rect_penetration(
-        geom.centers[:, None],
-        2 * geom.half[:, None],
-        geom.yaws[:, None],
-        geom.centers[None, :],
-        2 * geom.half[None, :],
-        geom.yaws[None, :],
-    )
-    above = geom.bases[None, :] >= geom.tops[:, None] - CONTACT_TOLERANCE_MM
-    covered = (depth > CONTACT_TOLERANCE_MM) & above & kept[None, :]
-    np.fill_diagonal(covered, False)
-    return kept & ~covered.any(axis=1)
 
 
 def initial_pose(geom: ModelGeometry, points: FloatArray, nominal: LoadPose) -> LoadPose:
@@ -89,7 +73,7 @@ def coarse_fit(
     covered faces cannot collect support.
     """
     kept, r_z = discard_above_cloud(geom, points[:, 2], coarse.upsilon)
-    scored = visible_among(geom, kept)
+    scored = visible_among(geom.covered_by, kept)
     idx = np.flatnonzero(scored)
     xy = points[:, :2]
     bands = height_bands(points[:, 2], geom.tops, idx, coarse.phi_c_mm)

@@ -32,6 +32,7 @@ class ModelGeometry:
     yaws : (n,) parcel yaw in the pallet frame, rad
     tops, bases : (n,) heights above the floor (ground z), mm
     visible : (n,) no other parcel lies on it (model definition)
+    covered_by : (n, n) parcel j lies on parcel i
     pivot : (2,) rotation centre of the whole model (pallet frame): the
         area-weighted centroid of the visible top faces
     pallet_center : (2,) centre of the pallet deck (pallet frame)
@@ -44,6 +45,7 @@ class ModelGeometry:
     tops: FloatArray
     bases: FloatArray
     visible: NDArray[np.bool_]
+    covered_by: NDArray[np.bool_]
     pivot: FloatArray
     pallet_center: FloatArray
     pallet_half: FloatArray
@@ -66,6 +68,7 @@ class ModelGeometry:
             tops=model.tops + deck,
             bases=model.bases + deck,
             visible=visible,
+            covered_by=model.covered_by,
             pivot=pivot,
             pallet_center=pallet_center,
             pallet_half=pallet_center.copy(),
