@@ -13,7 +13,7 @@ Seeds below 1000 are for tests and tuning; benchmarks use seeds from
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal, cast
+from typing import Any, cast
 
 import numpy as np
 
@@ -35,17 +35,6 @@ from edge.sim.render import (
 
 BENCH_SEED_BASE = 100_000
 
-Scenario = Literal[
-    "clean",
-    "shift",
-    "rotate",
-    "missing",
-    "extra",
-    "foreign_load",
-    "foreign_deck",
-    "missing_layer",
-    "partial",
-]
 SCENARIOS: tuple[str, ...] = (
     "clean",
     "shift",
@@ -57,9 +46,7 @@ SCENARIOS: tuple[str, ...] = (
     "missing_layer",
     "partial",
 )
-Pattern = Literal["columns", "rows", "brown", "mixed"]
 PATTERNS: tuple[str, ...] = ("columns", "rows", "brown", "mixed")
-Tape = Literal["none", "normal", "heavy"]
 
 WHITE_SIZE = (400.0, 300.0, 260.0)  # the paper's white parcels
 BROWN_SIZE = (380.0, 280.0, 280.0)  # the paper's brown parcels
