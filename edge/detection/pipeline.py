@@ -9,6 +9,7 @@ pallet that is not OK.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -72,7 +73,7 @@ def detect(frame: Frame, model: PalletModel, params: DetectionParams = DEFAULT_P
         centers_c,
         yaws_c,
         candidates,
-        hidden | (visible & coarse.kept),
+        coarse.kept,  # every parcel that can be there may block the view
         phi_c,
         params.fine.phi_a_initial,
         params.fine,
@@ -106,19 +107,8 @@ def detect(frame: Frame, model: PalletModel, params: DetectionParams = DEFAULT_P
     blobs = unexplained_blobs(cloud, above, in_roi, params.verify)
     clock.lap("verify")
 
-    reasons = _reasons(
-        model,
-        geom,
-        params,
-        coarse,
-        nominal.as_array(),
-        candidates,
-        final,
-        centers_c,
-        yaws_c,
-        centers_f,
-        yaws_f,
-    )
+    fit = _Fit(candidates, final, centers_c, yaws_c, centers_f, yaws_f)
+    reasons = _reasons(model, geom, params, coarse, nominal.as_array(), fit)
     for blob in [b for b in blobs if b.area_mm2 >= params.verify.min_object_area_mm2][
         :MAX_OBJECT_REASONS
     ]:
@@ -129,9 +119,7 @@ def detect(frame: Frame, model: PalletModel, params: DetectionParams = DEFAULT_P
                 f"{blob.height_above_mm:.0f} mm above the expected surface",
             )
         )
-    parcels = _parcel_results(
-        model, geom, visible, coarse.kept, candidates, final, centers_c, yaws_c, centers_f, yaws_f
-    )
+    parcels = _parcel_results(model, geom, coarse.kept, fit)
     verdict = Verdict.OK if not reasons else Verdict.NOK
     diagnostics: dict[str, Any] = {
         "frame": stats.to_dict(),
@@ -159,20 +147,34 @@ def detect(frame: Frame, model: PalletModel, params: DetectionParams = DEFAULT_P
     return Detection(model.pallet_id, verdict, tuple(reasons), parcels, clock.total(), diagnostics)
 
 
+@dataclass(frozen=True)
+class _Fit:
+    """Where the coarse (``_c``) and fine (``_f``) fits put the parcels, and who is there."""
+
+    candidates: NDArray[np.intp]  # visible parcels the camera can see at their height
+    final: Presence  # eq. 18 for the candidates after the fine fit
+    centers_c: FloatArray
+    yaws_c: FloatArray
+    centers_f: FloatArray
+    yaws_f: FloatArray
+
+
 def _reasons(
     model: PalletModel,
     geom: ModelGeometry,
     params: DetectionParams,
     coarse: CoarseResult,
     nominal: FloatArray,
-    candidates: NDArray[np.intp],
-    final: Presence,
-    centers_c: FloatArray,
-    yaws_c: FloatArray,
-    centers_f: FloatArray,
-    yaws_f: FloatArray,
+    fit: _Fit,
 ) -> list[Reason]:
     reasons: list[Reason] = []
+    final, centers_c, yaws_c, centers_f, yaws_f = (
+        fit.final,
+        fit.centers_c,
+        fit.yaws_c,
+        fit.centers_f,
+        fit.yaws_f,
+    )
     limits = params.limits
     pose = coarse.pose.as_array()
     offset_mm = float(np.hypot(*(pose[:2] - nominal[:2])))
@@ -194,7 +196,7 @@ def _reasons(
                 f"({coarse.upper_bound_mm:.0f} mm)",
             )
         )
-    for k, i in enumerate(candidates):
+    for k, i in enumerate(fit.candidates):
         pid = model.parcels[i].id
         if not final.seen[k]:
             reasons.append(
@@ -250,17 +252,10 @@ def _reasons(
 
 
 def _parcel_results(
-    model: PalletModel,
-    geom: ModelGeometry,
-    visible: NDArray[np.bool_],
-    kept: NDArray[np.bool_],
-    candidates: NDArray[np.intp],
-    final: Presence,
-    centers_c: FloatArray,
-    yaws_c: FloatArray,
-    centers_f: FloatArray,
-    yaws_f: FloatArray,
+    model: PalletModel, geom: ModelGeometry, kept: NDArray[np.bool_], fit: _Fit
 ) -> tuple[ParcelResult, ...]:
+    visible, candidates, final = geom.visible, fit.candidates, fit.final
+    centers_c, yaws_c, centers_f, yaws_f = fit.centers_c, fit.yaws_c, fit.centers_f, fit.yaws_f
     found = {int(i): k for k, i in enumerate(candidates) if final.present[k]}
     ratio = {int(i): float(final.ratio[k]) for k, i in enumerate(candidates)}
     out = []
