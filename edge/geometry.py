@@ -107,23 +107,6 @@ def rect_penetration(
     return np.minimum(np.minimum(overlaps[0], overlaps[1]), np.minimum(overlaps[2], overlaps[3]))
 
 
-def rects_intersect(
-    center_a: ArrayLike,
-    size_a: ArrayLike,
-    yaw_a: ArrayLike,
-    center_b: ArrayLike,
-    size_b: ArrayLike,
-    yaw_b: ArrayLike,
-    tolerance: float = 1.0,
-) -> NDArray[np.bool_]:
-    """True where two rectangles overlap by more than ``tolerance``.
-
-    Touching (Fig. 11 a, b) and overlaps up to ``tolerance`` do not count.
-    """
-    depth = rect_penetration(center_a, size_a, yaw_a, center_b, size_b, yaw_b)
-    return np.asarray(depth > tolerance)
-
-
 def wrap_half_turn_deg(angle_deg: ArrayLike) -> FloatArray:
     """Wrap angles to (-90, 90] degrees: a rectangle looks the same turned by 180°."""
     a = np.asarray(angle_deg, dtype=float)

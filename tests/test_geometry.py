@@ -12,7 +12,6 @@ from edge.geometry import (
     ray_boxes,
     rect_corners,
     rect_penetration,
-    rects_intersect,
     segments_hit_rect,
     wrap_half_turn_deg,
 )
@@ -59,7 +58,8 @@ def test_figure_11_cases() -> None:
         "f cross": ((0, 0), np.array([300.0, 40.0]), 0, (0, 0), np.array([40.0, 300.0]), 0, True),
     }
     for name, (ca, sa, ya, cb, sb, yb, expected) in cases.items():
-        got = bool(rects_intersect(np.array(ca, float), sa, ya, np.array(cb, float), sb, yb, 1.0))
+        # The fine fit's rule: overlapping by more than the contact tolerance intersects.
+        got = bool(rect_penetration(np.array(ca, float), sa, ya, np.array(cb, float), sb, yb) > 1.0)
         assert got is expected, name
 
 
