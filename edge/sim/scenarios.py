@@ -12,6 +12,7 @@ Seeds below 1000 are for tests and tuning; benchmarks use seeds from
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass, field, replace
 from typing import Any, cast
 
@@ -115,6 +116,10 @@ class SimulatedScene:
     frame: Frame
     model: PalletModel
     truth: Truth
+    # What :func:`rerender` needs to take the same scene again (e.g. after a pick).
+    world: Scene = field(default_factory=Scene)  # ground frame
+    pose: CameraPose | None = None
+    parcel_boxes: dict[str, Box] = field(default_factory=dict)  # id → its box in ``world``
 
 
 # --------------------------------------------------------------------------- layers
@@ -284,12 +289,13 @@ def build(spec: SceneSpec, seed: int) -> SimulatedScene:
     elif spec.scenario != "clean":
         raise ValueError(f"unknown scenario {spec.scenario!r}; choose from {SCENARIOS}")
 
+    parcel_boxes = {
+        r.id: Box(tuple(r.center), tuple(r.size), r.yaw, r.base, r.surface, r.marks, r.bulge)
+        for r in real
+    }
     scene_g = Scene(
         boxes=tuple(_pallet_boxes(to_ground, pallet_yaw))
-        + tuple(
-            Box(tuple(r.center), tuple(r.size), r.yaw, r.base, r.surface, r.marks, r.bulge)
-            for r in real
-        )
+        + tuple(parcel_boxes.values())
         + tuple(extra),
         cylinders=tuple(cylinders),
     )
@@ -317,7 +323,27 @@ def build(spec: SceneSpec, seed: int) -> SimulatedScene:
             "yaw_deg": float(np.degrees(pallet_yaw)),
         },
     )
-    return SimulatedScene(replace(frame, source=f"<sim {spec.scenario} seed {seed}>"), model, truth)
+    return SimulatedScene(
+        replace(frame, source=f"<sim {spec.scenario} seed {seed}>"),
+        model,
+        truth,
+        scene_g,
+        pose,
+        parcel_boxes,
+    )
+
+
+def rerender(
+    scene: SimulatedScene, removed: Collection[str], rng: np.random.Generator
+) -> Frame:
+    """A new frame of ``scene`` with the parcels ``removed`` taken away (fresh sensor noise)."""
+    if scene.pose is None:
+        raise ValueError("this scene was not made by build(); it cannot be rendered again")
+    gone = {id(scene.parcel_boxes[p]) for p in removed if p in scene.parcel_boxes}
+    world = replace(scene.world, boxes=tuple(b for b in scene.world.boxes if id(b) not in gone))
+    spec = scene.truth.spec
+    frame = render(_to_world(world, scene.pose), spec.camera, scene.pose, spec.pmd, rng)
+    return replace(frame, source=scene.frame.source)
 
 
 def _camera_pose(spec: SceneSpec, rng: np.random.Generator) -> CameraPose:

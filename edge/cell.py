@@ -1,0 +1,692 @@
+"""The cell cycle (the paper's Fig. 5): tag → model → depth image → fit → result → picks.
+
+:class:`Cell` talks only to the interfaces of the other parts: a
+:class:`~edge.camera.Camera`, a :class:`~edge.rfid.TagReader`, a
+:class:`~edge.store.ModelStore`, a :class:`~edge.plc.link.PlcLink`, and
+:func:`edge.detection.detect`. One thread calls :meth:`Cell.tick` in a loop;
+each turn polls the PLC and serves what it asked:
+
+- **Trigger** (job id): read the tag, fetch the pallet's record (nominal
+  model minus the parcels picked so far), acquire a frame (quality checked,
+  retried within ``cycle.acquire_budget_s``), detect, publish. A new tag is a
+  new pallet; the same tag re-detects the pallet as it stands now. A pallet
+  whose parcels are all picked is detected against an empty model: OK only if
+  nothing is left on the deck.
+- **Picked**: the parcel is recorded as removed in the store.
+- **Fault reset**: peers that are down are tried again at once.
+
+Every fault is a :class:`~edge.errors.EdgeError` with a
+:class:`~edge.errors.FaultCode`: it answers the request with that code, and a
+log line gives the cause and a hint. A peer that is down (camera, reader,
+store) also latches the PLC's fault state until it answers again, which
+:meth:`tick` tries every ``cycle.probe_interval_s``.
+
+:class:`Progress` is the proof of progress behind the PLC heartbeat and the
+systemd watchdog: each stage declares its budget; the loop is stalled when a
+stage overruns it or the loop stops turning.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
+from typing import Any, Protocol
+
+from edge.camera import Camera, acquire, check_exposure
+from edge.cellconfig import CellConfig
+from edge.detection import detect
+from edge.errors import (
+    CameraError,
+    CameraInitError,
+    DeviceError,
+    EdgeError,
+    FaultCode,
+    PlcStateError,
+    PlcValueError,
+    RfidError,
+    StoreConflictError,
+    StoreError,
+)
+from edge.frame import Frame
+from edge.model import PalletModel
+from edge.plc.codes import fault_code, reason_code
+from edge.plc.handshake import (
+    FaultResetRequest,
+    JobTimedOut,
+    PickedReport,
+    PlcBack,
+    PlcLost,
+    RequestRefused,
+    TriggerRequest,
+)
+from edge.plc.link import PlcLink
+from edge.result import Detection, Reason
+from edge.rfid import TagReader
+from edge.store import ModelStore, PalletRecord
+
+logger = logging.getLogger(__name__)
+
+# What a technician should look at first, by fault.
+HINTS: dict[FaultCode, str] = {
+    FaultCode.INTERNAL: "a bug: keep the log and the cycle (edge cycles export) for the developers",
+    FaultCode.CONFIG: "run `edge config check` on the configuration file",
+    FaultCode.CAMERA_INIT: "camera power, network cable and address (edge camera-info --host H)",
+    FaultCode.CAMERA_LOST: "camera power and network cable; another client connected to it?",
+    FaultCode.CAMERA_BAD_FRAME: "camera firmware or a flaky network; see the log for the block",
+    FaultCode.RFID_FAULT: "reader power, serial cable and port setting (edge rfid-read --port P)",
+    FaultCode.RFID_NO_TAG: "pallet not in place, tag missing or damaged, or antenna too far",
+    FaultCode.RFID_MULTIPLE_TAGS: "two tags in the field: a second pallet or a stray tag nearby",
+    FaultCode.RFID_BAD_ID: "a tag that is not a pallet tag (rfid.id_pattern)",
+    FaultCode.MODEL_NOT_FOUND: "no model stored for this pallet: import it (edge models import)",
+    FaultCode.MODEL_CORRUPT: "the stored model is malformed: re-import it from the palletizer",
+    FaultCode.STORE_UNAVAILABLE: "model store file or disk (permissions, space)",
+    FaultCode.STORE_CONFLICT: "another program changed the pallet record; the next request retries",
+    FaultCode.PLC_LOST: "PLC network cable, PLC in STOP, or the allow-list",
+    FaultCode.PLC_BAD_REQUEST: "PLC program: see request_error and docs/plc.md",
+}
+
+# Faults that mean a peer is down: they latch the PLC's fault state until it answers again.
+PEER_FAULTS: dict[FaultCode, str] = {
+    FaultCode.CAMERA_INIT: "camera",
+    FaultCode.CAMERA_LOST: "camera",
+    FaultCode.RFID_FAULT: "rfid",
+    FaultCode.STORE_UNAVAILABLE: "store",
+}
+
+COMPONENTS = ("camera", "rfid", "store", "plc", "journal", "cycle")
+
+
+class JournalLike(Protocol):
+    def record(self, cycle: CycleRecord) -> int: ...
+
+
+class MetricsLike(Protocol):
+    def cycle_done(self, verdict: str, cycle_s: float) -> None: ...
+
+    def detection_done(self, seconds: float, invalid_pixel_share: float) -> None: ...
+
+    def error(self, component: str, fault: str) -> None: ...
+
+
+@dataclass(frozen=True)
+class CycleRecord:
+    """One served request, as the journal keeps it."""
+
+    started_utc: datetime
+    pallet_id: str | None
+    job_id: int | None
+    trigger: str
+    verdict: str  # OK | NOK | FAULT
+    code: int  # the PLC's reason_code
+    reasons: tuple[Reason, ...]
+    fault: str | None
+    message: str
+    detection: Detection | None
+    timings_ms: dict[str, float]
+    settings_version: str
+    frame: Frame | None
+    model: PalletModel | None
+    model_version: int | None
+    number: int | None = None  # given by the journal
+
+
+@dataclass
+class Component:
+    """What the health endpoint says about one part."""
+
+    name: str
+    state: str = "starting"  # starting | ok | degraded | down
+    detail: str = ""
+    since: float = field(default_factory=time.monotonic)
+    errors: int = 0
+    last_ok: float | None = None
+
+    def set(self, state: str, detail: str = "") -> None:
+        if state != self.state:
+            self.since = time.monotonic()
+            level = logging.WARNING if state == "down" else logging.INFO
+            logger.log(level, "%s: %s%s", self.name, state, f" ({detail})" if detail else "")
+        self.state = state
+        self.detail = detail
+        if state == "ok":
+            self.last_ok = time.monotonic()
+
+    def to_dict(self, now: float) -> dict[str, Any]:
+        return {
+            "state": self.state,
+            "detail": self.detail,
+            "for_s": round(now - self.since, 1),
+            "errors": self.errors,
+            "last_ok_s_ago": None if self.last_ok is None else round(now - self.last_ok, 1),
+        }
+
+
+class Progress:
+    """Proof that the cycle makes progress: each stage runs within its budget.
+
+    The loop thread marks turns and stages; another thread may ask
+    :meth:`alive` (the watchdog and heartbeat source). Nothing here is a timer:
+    a loop that stops turning, or a stage that overruns, stops being alive.
+    """
+
+    def __init__(self, stall_s: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.stall_s = stall_s
+        self.clock = clock
+        self._lock = threading.Lock()
+        self._turn = clock()
+        self._stage: tuple[str, float, float] | None = None  # name, started, budget
+
+    def turn(self) -> None:
+        with self._lock:
+            self._turn = self.clock()
+
+    @contextmanager
+    def stage(self, name: str, budget_s: float) -> Iterator[None]:
+        with self._lock:
+            self._stage = (name, self.clock(), budget_s)
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._stage = None
+                self._turn = self.clock()
+
+    def stalled(self) -> str | None:
+        """Why the cycle is stalled, or None while it makes progress."""
+        now = self.clock()
+        with self._lock:
+            stage, turn = self._stage, self._turn
+        if stage is not None:
+            name, started, budget = stage
+            if now - started > budget:
+                return f"stage {name} running for {now - started:.1f} s (budget {budget:g} s)"
+            return None
+        if now - turn > self.stall_s:
+            return f"loop has not turned for {now - turn:.1f} s"
+        return None
+
+
+class Cell:
+    """The cycle of one cell; see the module docstring. Not thread-safe: one loop thread."""
+
+    def __init__(
+        self,
+        config: CellConfig,
+        *,
+        camera: Camera,
+        open_reader: Callable[[], TagReader],
+        store: ModelStore,
+        link: PlcLink,
+        journal: JournalLike | None = None,
+        metrics: MetricsLike | None = None,
+        correct: Callable[[Frame], Frame] | None = None,
+        printer: Callable[[str], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.config = config
+        self.camera = camera
+        self._open_reader = open_reader
+        self.reader: TagReader | None = None
+        self.store = store
+        self.link = link
+        self.journal = journal
+        self.metrics = metrics
+        self.correct = correct  # the range calibration, when configured
+        self.printer = printer
+        self.clock = clock
+        self.progress = Progress(config.cycle.stall_s, clock)
+        self.components = {name: Component(name) for name in COMPONENTS}
+        self.started = clock()
+        self.cycles = 0
+        self.last_cycle: CycleRecord | None = None
+        self.pallet: PalletRecord | None = None  # the pallet in the cell, as last read
+        self._latched: FaultCode | None = None
+        self._next_probe = 0.0
+        self._budget_io = max(config.plc.timeout_s, config.rfid.timeout_s, 1.0) + 2.0
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def start(self) -> None:
+        """Start the PLC link, then check every peer once; ready only when all answer."""
+        with self.progress.stage("start plc", self._budget_io):
+            self.link.start()
+        self.components["plc"].set("ok", "link started")
+        self.components["cycle"].set("ok", "waiting for a request")
+        if self.journal is not None:
+            self.components["journal"].set("ok")
+        self._probe(force=True)
+
+    def close(self) -> None:
+        """Close every peer (each bounded by its own timeouts); idempotent."""
+        for name, close in (
+            ("plc", self.link.close),
+            ("camera", self.camera.close),
+            ("rfid", self._close_reader),
+            ("store", self.store.close),
+        ):
+            try:
+                close()
+            except Exception:  # closing must go on with the other peers
+                logger.exception("closing %s failed", name)
+
+    def _close_reader(self) -> None:
+        if self.reader is not None:
+            self.reader.close()
+            self.reader = None
+
+    # ------------------------------------------------------------------ the loop
+
+    def tick(self) -> None:
+        """One turn: poll the PLC and serve what it asks; probe peers that are down."""
+        self.progress.turn()
+        try:
+            events = self.link.poll()
+        except EdgeError as err:
+            self._error("plc", err)
+            return
+        for event in events:
+            if isinstance(event, TriggerRequest):
+                self._serve(event.job_id)
+            elif isinstance(event, PickedReport):
+                self._picked(event)
+            elif isinstance(event, FaultResetRequest):
+                logger.info("PLC asks for a fault reset")
+                self._probe(force=True)
+            elif isinstance(event, PlcLost):
+                self.components["plc"].errors += 1
+                self.components["plc"].set("down", event.detail)
+                self._count_error("plc", FaultCode.PLC_LOST)
+            elif isinstance(event, PlcBack):
+                self.components["plc"].set("ok", event.detail)
+            elif isinstance(event, RequestRefused):
+                self.components["plc"].set("degraded", f"{event.error.name}: {event.detail}")
+                self._count_error("plc", FaultCode.PLC_BAD_REQUEST)
+            elif isinstance(event, JobTimedOut):
+                logger.error("PLC job %d timed out before its answer", event.job_id)
+        self._probe()
+        self.progress.turn()
+
+    def health(self) -> dict[str, Any]:
+        """The health endpoint's JSON."""
+        now = self.clock()
+        stalled = self.progress.stalled()
+        cycle = self.components["cycle"]
+        if stalled:
+            cycle.set("down", stalled)
+        elif cycle.state == "down":
+            cycle.set("ok", "making progress again")
+        components = {n: c.to_dict(now) for n, c in self.components.items()}
+        healthy = all(c.state in ("ok", "degraded") for c in self.components.values())
+        if self.journal is None:
+            components["journal"]["state"] = "disabled"
+            healthy = all(
+                c.state in ("ok", "degraded") for n, c in self.components.items() if n != "journal"
+            )
+        last = self.last_cycle
+        return {
+            "healthy": healthy,
+            "uptime_s": round(now - self.started, 1),
+            "settings_version": self.config.version,
+            "cycles": self.cycles,
+            "pallet": self.pallet.pallet_id if self.pallet else None,
+            "fault": self._latched.value if self._latched else None,
+            "components": components,
+            "last_cycle": None if last is None else cycle_summary(last),
+        }
+
+    # ------------------------------------------------------------------ a request
+
+    def _serve(self, job_id: int) -> None:
+        started_utc = datetime.now(UTC)
+        t0 = self.clock()
+        timings: dict[str, float] = {}
+        pallet_id: str | None = None
+        record: PalletRecord | None = None
+        frame: Frame | None = None
+        detection: Detection | None = None
+        fault: EdgeError | None = None
+
+        @contextmanager
+        def timed(stage: str, budget: float) -> Iterator[None]:
+            start = self.clock()
+            with self.progress.stage(stage, budget):
+                try:
+                    yield
+                finally:
+                    timings[stage] = round(1000 * (self.clock() - start), 1)
+
+        cycle = self.config.cycle
+        try:
+            with timed("rfid", self._budget_io * cycle.rfid_attempts):
+                pallet_id = self._read_tag()
+            with timed("store", self._budget_io):
+                record = self._pallet(pallet_id)
+            with timed("acquire", cycle.acquire_budget_s + self.config.camera.frame_timeout_s):
+                frame = self._acquire()
+            with timed("detect", 10.0):
+                used = self.correct(frame) if self.correct is not None else frame
+                detection = detect(used, record.current, self.config.detection)
+            if self.metrics is not None:
+                share = float(detection.diagnostics.get("frame", {}).get("invalid_share", 0.0))
+                self.metrics.detection_done(timings["detect"] / 1000, share)
+            with timed("publish", self._budget_io):
+                self.link.publish(job_id, detection)
+            self._remember(record, detection)
+        except PlcValueError as err:  # the link has answered 272 already
+            fault = err
+        except EdgeError as err:
+            fault = err
+            self._answer_fault(job_id, err.fault)
+        except Exception as err:  # a bug: answer, log, keep the appliance running
+            logger.exception("job %d: unexpected error", job_id)
+            fault = EdgeError(f"{type(err).__name__}: {err}")
+            self._answer_fault(job_id, FaultCode.INTERNAL)
+        timings["total"] = round(1000 * (self.clock() - t0), 1)
+        self._finish(job_id, started_utc, timings, pallet_id, record, frame, detection, fault)
+
+    def _read_tag(self) -> str:
+        attempts = self.config.cycle.rfid_attempts
+        last: EdgeError | None = None
+        for _ in range(attempts):
+            try:
+                reader = self._reader()
+                tag = reader.read().require()
+            except RfidError as err:
+                last = err
+                if err.fault is FaultCode.RFID_FAULT:
+                    self._close_reader()  # reopen on the next attempt
+                continue
+            self.components["rfid"].set("ok", f"last tag {tag}")
+            return tag
+        assert last is not None
+        if last.fault is FaultCode.RFID_FAULT:
+            self.components["rfid"].set("down", str(last))
+        raise last
+
+    def _reader(self) -> TagReader:
+        if self.reader is None:
+            self.reader = self._open_reader()
+        return self.reader
+
+    def _pallet(self, pallet_id: str) -> PalletRecord:
+        try:
+            record = self.store.get(pallet_id)
+        except StoreError as err:
+            if err.fault is FaultCode.STORE_UNAVAILABLE:
+                self.components["store"].set("down", str(err))
+            raise
+        self.components["store"].set("ok")
+        if self.pallet is None or self.pallet.pallet_id != pallet_id:
+            logger.info(
+                "pallet %s arrives: %d parcels, %d picked before",
+                pallet_id,
+                len(record.nominal),
+                len(record.picks),
+            )
+        self.pallet = record
+        return record
+
+    def _acquire(self) -> Frame:
+        """A frame that passes the exposure check, or the last one taken when none does."""
+        cycle = self.config.cycle
+        deadline = self.clock() + cycle.acquire_budget_s
+        last_error: EdgeError | None = None
+        frame: Frame | None = None
+        for attempt in range(1, cycle.acquire_attempts + 1):
+            try:
+                if not self.camera.connected:
+                    self.camera.open()
+                frame = acquire(self.camera, self.config.camera.average_count)
+            except (CameraError, CameraInitError, DeviceError) as err:
+                last_error = err
+                self.components["camera"].errors += 1
+                logger.warning("acquisition %d failed: %s", attempt, err)
+            else:
+                report = check_exposure(frame, self.config.camera.quality)
+                self.components["camera"].set(
+                    "ok" if report.ok else "degraded", "; ".join(report.hints)
+                )
+                if report.ok:
+                    return frame
+                logger.warning("frame %d: %s", attempt, "; ".join(report.hints))
+            if self.clock() > deadline:
+                break
+        if frame is not None:
+            return frame  # detection decides whether it is usable (BAD_FRAME)
+        assert last_error is not None
+        if last_error.fault in PEER_FAULTS:
+            self.components["camera"].set("down", str(last_error))
+        raise last_error
+
+    def _remember(self, record: PalletRecord, detection: Detection) -> None:
+        try:
+            self.pallet = self.store.record_detection(
+                record.pallet_id, detection, expected_version=record.version
+            )
+        except StoreConflictError as err:
+            logger.warning("detection not stored (the record changed meanwhile): %s", err)
+            self.pallet = None
+        except StoreError as err:
+            logger.error("detection not stored: %s", err)
+            self._count_error("store", err.fault)
+
+    def _answer_fault(self, job_id: int, fault: FaultCode) -> None:
+        try:
+            self.link.answer_fault(job_id, fault)
+        except PlcStateError as err:  # timed out meanwhile: the PLC got 270 already
+            logger.warning("job %d: fault not sent: %s", job_id, err)
+        if fault in PEER_FAULTS and self._latched is None:
+            self._latched = fault
+            self.link.fault(fault)
+
+    def _finish(
+        self,
+        job_id: int,
+        started_utc: datetime,
+        timings: dict[str, float],
+        pallet_id: str | None,
+        record: PalletRecord | None,
+        frame: Frame | None,
+        detection: Detection | None,
+        fault: EdgeError | None,
+    ) -> None:
+        reasons: tuple[Reason, ...]
+        if fault is not None:
+            code = 272 if isinstance(fault, PlcValueError) else fault_code(fault.fault)
+            verdict, reasons = "FAULT", ()
+            message = f"{fault} — hint: {HINTS.get(fault.fault, HINTS[FaultCode.INTERNAL])}"
+            logger.error("job %d: fault %d %s: %s", job_id, code, fault.fault.value, message)
+            component = _component_of(fault.fault)
+            self.components[component].errors += 1
+            self._count_error(component, fault.fault)
+        else:
+            assert detection is not None
+            verdict, reasons, message = detection.verdict.value, detection.reasons, ""
+            code = 1 if detection.ok else reason_code(detection.reasons[0].code)
+            if not detection.ok:
+                logger.warning(
+                    "job %d: pallet %s NOK: %s",
+                    job_id,
+                    pallet_id,
+                    "; ".join(_reason_text(r) for r in detection.reasons),
+                )
+        cycle = CycleRecord(
+            started_utc=started_utc,
+            pallet_id=pallet_id,
+            job_id=job_id,
+            trigger="plc",
+            verdict=verdict,
+            code=code,
+            reasons=tuple(reasons),
+            fault=fault.fault.value if fault is not None else None,
+            message=message,
+            detection=detection,
+            timings_ms=timings,
+            settings_version=self.config.version,
+            frame=frame,
+            model=record.current if record is not None else None,
+            model_version=record.version if record is not None else None,
+        )
+        self.cycles += 1
+        if self.journal is not None:
+            with self.progress.stage("journal", self._budget_io):
+                try:
+                    cycle = replace(cycle, number=self.journal.record(cycle))
+                    self.components["journal"].set("ok")
+                except EdgeError as err:
+                    logger.error("cycle not journalled: %s", err)
+                    self.components["journal"].errors += 1
+                    self.components["journal"].set("down", str(err))
+                    self._count_error("journal", err.fault)
+        self.last_cycle = cycle
+        if self.metrics is not None:
+            self.metrics.cycle_done(verdict, timings["total"] / 1000)
+        self.components["cycle"].set("ok", f"last job {job_id}: {verdict}")
+        if self.printer is not None:
+            self.printer(cycle_line(cycle))
+
+    # ------------------------------------------------------------------ picks and peers
+
+    def _picked(self, event: PickedReport) -> None:
+        pallet = self.pallet
+        if pallet is None:
+            logger.error("picked %s reported, but no pallet is known", event.parcel_id)
+            return
+        with self.progress.stage("store", self._budget_io):
+            try:
+                self.pallet = self.store.mark_picked(
+                    pallet.pallet_id, event.parcel_id, expected_version=pallet.version
+                )
+            except StoreConflictError:
+                self.pallet = self.store.mark_picked(
+                    pallet.pallet_id,
+                    event.parcel_id,
+                    expected_version=self.store.get(pallet.pallet_id).version,
+                )
+            except EdgeError as err:
+                # Not recorded: the next detection sees the parcel gone (NOK), never a false OK.
+                logger.error("pick of %s not recorded: %s", event.parcel_id, err)
+                self._count_error("store", err.fault)
+                return
+        logger.info("pallet %s: %s picked", pallet.pallet_id, event.parcel_id)
+        if self.pallet.empty:
+            logger.info("pallet %s: every parcel picked", pallet.pallet_id)
+
+    def _probe(self, force: bool = False) -> None:
+        """Try peers that are down (or all, at start and on a fault reset); clear the fault."""
+        now = self.clock()
+        if not force and now < self._next_probe:
+            return
+        self._next_probe = now + self.config.cycle.probe_interval_s
+        camera = self.components["camera"]
+        if force or camera.state in ("down", "starting"):
+            with self.progress.stage("probe camera", self.config.camera.connect_timeout_s + 2):
+                try:
+                    self.camera.open()
+                    camera.set("ok", "connected")
+                except EdgeError as err:
+                    camera.set("down", str(err))
+        rfid = self.components["rfid"]
+        if force or rfid.state in ("down", "starting"):
+            with self.progress.stage("probe rfid", self._budget_io):
+                try:
+                    self._reader()
+                    rfid.set("ok", "reader answers")
+                except EdgeError as err:
+                    self._close_reader()
+                    rfid.set("down", str(err))
+        store = self.components["store"]
+        if force or store.state in ("down", "starting"):
+            with self.progress.stage("probe store", self._budget_io):
+                try:
+                    self.store.entries()
+                    store.set("ok")
+                except EdgeError as err:
+                    store.set("down", str(err))
+        down = [n for n in ("camera", "rfid", "store") if self.components[n].state == "down"]
+        if down:
+            first = _fault_of(down[0])
+            if self._latched is None:
+                self._latched = first
+                self.link.fault(first)
+        elif self.link.state.name == "STARTING":
+            self.link.ready()
+            logger.info("every peer answers: ready")
+        elif self._latched is not None:
+            logger.info("peers answer again: fault %s cleared", self._latched.value)
+            self._latched = None
+            self.link.clear_fault()
+
+    def _error(self, component: str, err: EdgeError) -> None:
+        self.components[component].errors += 1
+        self.components[component].set("down", str(err))
+        self._count_error(component, err.fault)
+
+    def _count_error(self, component: str, fault: FaultCode) -> None:
+        if self.metrics is not None:
+            self.metrics.error(component, fault.value)
+
+
+def _component_of(fault: FaultCode) -> str:
+    name = fault.value
+    if name.startswith("CAMERA"):
+        return "camera"
+    if name.startswith("RFID"):
+        return "rfid"
+    if name.startswith(("MODEL", "STORE")):
+        return "store"
+    if name.startswith("PLC"):
+        return "plc"
+    return "cycle"
+
+
+def _fault_of(component: str) -> FaultCode:
+    return {
+        "camera": FaultCode.CAMERA_LOST,
+        "rfid": FaultCode.RFID_FAULT,
+        "store": FaultCode.STORE_UNAVAILABLE,
+    }[component]
+
+
+def _reason_text(reason: Reason) -> str:
+    text = reason.code.value
+    if reason.parcel:
+        text += f" {reason.parcel}"
+    if reason.detail:
+        text += f" ({reason.detail})"
+    return text
+
+
+def cycle_summary(cycle: CycleRecord) -> dict[str, Any]:
+    """A cycle in a few fields (health JSON, logs)."""
+    return {
+        "number": cycle.number,
+        "started_utc": cycle.started_utc.isoformat(timespec="milliseconds"),
+        "job_id": cycle.job_id,
+        "pallet_id": cycle.pallet_id,
+        "verdict": cycle.verdict,
+        "code": cycle.code,
+        "reasons": [r.to_dict() for r in cycle.reasons],
+        "fault": cycle.fault,
+        "message": cycle.message,
+        "timings_ms": dict(cycle.timings_ms),
+    }
+
+
+def cycle_line(cycle: CycleRecord) -> str:
+    """One line per cycle for the demo's stdout."""
+    when = cycle.started_utc.astimezone().strftime("%H:%M:%S")
+    head = f"#{cycle.number or '-'} {when} job {cycle.job_id} pallet {cycle.pallet_id or '?'}"
+    if cycle.detection is None:
+        return f"{head} FAULT {cycle.code} {cycle.fault}: {cycle.message}"
+    d = cycle.detection
+    visible = sum(p.visible and p.present for p in d.parcels)
+    text = f"{head} {cycle.verdict} {len(d.parcels)} parcels ({visible} visible)"
+    if not d.ok:
+        text += " " + "; ".join(_reason_text(r) for r in d.reasons[:3])
+    return f"{text} {cycle.timings_ms.get('total', 0):.0f} ms"

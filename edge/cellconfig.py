@@ -1,0 +1,207 @@
+"""The appliance's configuration: one YAML file, loaded once into frozen objects.
+
+Every section is the configuration dataclass of the part that uses it
+(``camera:`` is :class:`~edge.camera.CameraConfig`, ``plc:`` is
+:class:`~edge.plc.config.PlcConfig`, ...), so a key is documented and checked
+in one place. :func:`load_cell_config` raises :class:`~edge.errors.ConfigError`
+naming the file, the dotted key and what is allowed; :func:`check_cell_config`
+collects every such error of a file instead of stopping at the first.
+
+Relative paths (the model store, the journal, a range calibration) are taken
+relative to ``state_dir``; an empty ``state_dir`` is ``$STATE_DIRECTORY`` (set
+by systemd's ``StateDirectory=``) or ``/var/lib/edge``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from edge.camera.config import CameraConfig
+from edge.config import build, read_yaml, setting
+from edge.detection.params import DetectionParams
+from edge.errors import ConfigError
+from edge.plc.config import PlcConfig
+from edge.rfid.config import RfidConfig
+from edge.store.config import StoreConfig
+
+DEFAULT_STATE_DIR = "/var/lib/edge"
+
+
+@dataclass(frozen=True)
+class CycleConfig:
+    """Budgets and timing of the cell cycle (every wait has one)."""
+
+    tick_s: float = setting(0.02, lo=0.001, hi=1.0, doc="pause between loop turns when idle")
+    rfid_attempts: int = setting(2, lo=1, hi=10, doc="tag reads per request before NO_TAG")
+    acquire_attempts: int = setting(
+        3, lo=1, hi=10, doc="frames taken per request when one fails or fails the quality check"
+    )
+    acquire_budget_s: float = setting(
+        10.0, lo=0.1, hi=120.0, doc="longest time spent acquiring one request's frame"
+    )
+    probe_interval_s: float = setting(
+        5.0, lo=0.1, hi=600.0, doc="how often a peer that is down is tried again"
+    )
+    stall_s: float = setting(
+        3.0,
+        lo=0.1,
+        hi=600.0,
+        doc="a loop turn longer than this is a stall: no watchdog ping, no PLC heartbeat",
+    )
+    print_cycles: bool = setting(False, doc="print one line per cycle on stdout (the demo)")
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """Start-up and shutdown."""
+
+    grace_s: float = setting(
+        8.0, lo=0.5, hi=300.0, doc="SIGTERM: longest time to finish the cycle and close peers"
+    )
+    status_interval_s: float = setting(
+        5.0, lo=0.5, hi=600.0, doc="how often systemd's STATUS= line is refreshed"
+    )
+
+
+@dataclass(frozen=True)
+class HealthConfig:
+    """The health and metrics HTTP endpoint."""
+
+    enabled: bool = setting(True, doc="serve /health, /metrics and /cycles/last")
+    host: str = setting("127.0.0.1", doc="address to listen on (loopback: only this machine)")
+    port: int = setting(8081, lo=0, hi=65535, doc="TCP port (0: any free port)")
+
+
+@dataclass(frozen=True)
+class JournalSettings:
+    """The cycle journal (SQLite) and the frames it keeps."""
+
+    path: str = setting("journal.sqlite3", doc="journal file (relative: in state_dir)")
+    frames_dir: str = setting("frames", doc="folder of kept frames (relative: in state_dir)")
+    keep_ok_frames_every: int = setting(
+        0, lo=0, hi=1000000, doc="also keep the frame of every Nth OK cycle (0: none)"
+    )
+    max_frames_mb: float = setting(
+        500.0, lo=1.0, hi=1000000.0, doc="disk budget of kept frames; the oldest go first"
+    )
+
+
+@dataclass(frozen=True)
+class LoggingConfig:
+    level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = setting("INFO", doc="log level")
+    target: Literal["auto", "journald", "stderr"] = setting(
+        "auto", doc="auto: journald when run by systemd (and systemd-python is there), else stderr"
+    )
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """The embedded demo cell: emulated camera, RFID reader and robot in this process."""
+
+    enabled: bool = setting(False, doc="start the emulated peers (configs/demo.yaml)")
+    seed: int = setting(1, lo=0, hi=2**31 - 1, doc="seed of the simulated pallets")
+    pallets: tuple[str, ...] = setting(
+        ("clean", "clean", "missing"),
+        doc="scenarios of the pallets that arrive, in turn (edge.sim.scenarios.SCENARIOS)",
+    )
+    layers: int = setting(2, lo=1, hi=4, doc="layers of each simulated pallet")
+    pick_s: float = setting(0.05, lo=0.0, hi=10.0, doc="time the robot takes per pick")
+    robot: bool = setting(True, doc="run the robot simulator (false: a real PLC triggers)")
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    """Everything ``edge run`` needs."""
+
+    state_dir: str = setting("", doc="data folder; empty: $STATE_DIRECTORY or /var/lib/edge")
+    camera: CameraConfig = setting(CameraConfig())
+    range_calibration: str = setting(
+        "", doc="range calibration file made by `edge calibrate` (empty: none)"
+    )
+    rfid: RfidConfig = setting(RfidConfig())
+    store: StoreConfig = setting(StoreConfig())
+    plc: PlcConfig = setting(PlcConfig())
+    detection: DetectionParams = setting(DetectionParams())
+    cycle: CycleConfig = setting(CycleConfig())
+    service: ServiceConfig = setting(ServiceConfig())
+    health: HealthConfig = setting(HealthConfig())
+    journal: JournalSettings = setting(JournalSettings())
+    logging: LoggingConfig = setting(LoggingConfig())
+    demo: DemoConfig = setting(DemoConfig())
+    source: str = ""  # the file it came from (not a setting)
+    version: str = ""  # digest of the settings, recorded with every cycle (not a setting)
+
+    @property
+    def state_path(self) -> Path:
+        return Path(self.state_dir or os.environ.get("STATE_DIRECTORY", "") or DEFAULT_STATE_DIR)
+
+    def in_state(self, path: str) -> Path:
+        """``path`` as used: relative paths live in the state folder."""
+        p = Path(path).expanduser()
+        return p if p.is_absolute() else self.state_path / p
+
+
+NOT_SETTINGS = ("source", "version")
+
+
+def parse_cell_config(data: Any, source: str) -> CellConfig:
+    """Build the configuration from parsed YAML; ``source`` names it in errors."""
+    if isinstance(data, Mapping):
+        stray = [k for k in NOT_SETTINGS if k in data]
+        if stray:
+            raise ConfigError(f"{source}: {stray[0]}: not a setting (it is computed)")
+    config = build(CellConfig, data, source)
+    store = dataclasses.replace(config.store, path=str(config.in_state(config.store.path)))
+    return dataclasses.replace(config, store=store, source=source, version=settings_digest(config))
+
+
+def load_cell_config(path: str | Path) -> CellConfig:
+    """Read and check a configuration file."""
+    return parse_cell_config(read_yaml(path), str(path))
+
+
+def check_cell_config(path: str | Path) -> list[str]:
+    """Every error of a configuration file (empty when it is good).
+
+    :func:`build` stops at the first error; here each top-level section is
+    built on its own, so a technician sees all broken sections at once.
+    """
+    try:
+        data = read_yaml(path)
+    except ConfigError as err:
+        return [str(err)]
+    if not isinstance(data, Mapping):
+        return [f"{path}: <top level>: must be a mapping of sections"]
+    errors: list[str] = []
+    fields = {f.name: f for f in dataclasses.fields(CellConfig) if f.name not in NOT_SETTINGS}
+    for key in sorted(set(data) - set(fields)):
+        errors.append(f"{path}: {key}: unknown section; allowed: {sorted(fields)}")
+    for name, value in data.items():
+        if name not in fields:
+            continue
+        try:
+            build(CellConfig, {name: value}, str(path))
+        except ConfigError as err:
+            errors.append(str(err))
+    if not errors:
+        try:
+            load_cell_config(path)
+        except ConfigError as err:  # a rule across sections
+            errors.append(str(err))
+    return errors
+
+
+def settings_digest(config: CellConfig) -> str:
+    """A short digest of every setting: cycles record which settings decided them."""
+    values = dataclasses.asdict(config)
+    for key in NOT_SETTINGS:
+        values.pop(key, None)
+    text = json.dumps(values, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]

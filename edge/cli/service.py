@@ -1,0 +1,41 @@
+"""``edge run`` (the appliance) and ``edge config check``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from edge.cellconfig import check_cell_config, load_cell_config
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    r = sub.add_parser("run", help="run the appliance (configs/demo.yaml: the demo cell)")
+    r.add_argument("--config", required=True, type=Path, help="cell configuration (.yaml)")
+    r.set_defaults(func=cmd_run)
+
+    c = sub.add_parser("config", help="configuration tools")
+    csub = c.add_subparsers(dest="config_command", metavar="ACTION", required=True)
+    check = csub.add_parser("check", help="validate a cell configuration; exit 0 when good")
+    check.add_argument("config", type=Path, help="cell configuration (.yaml)")
+    check.set_defaults(func=cmd_config_check)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from edge.service import run, setup_logging  # keeps `edge --help` fast
+
+    config = load_cell_config(args.config)
+    setup_logging(config.logging.level, config.logging.target)
+    return run(config, printer=lambda line: print(line, flush=True))
+
+
+def cmd_config_check(args: argparse.Namespace) -> int:
+    errors = check_cell_config(args.config)
+    for error in errors:
+        print(error, file=sys.stderr)
+    if errors:
+        print(f"{args.config}: {len(errors)} error(s)", file=sys.stderr)
+        return 1
+    config = load_cell_config(args.config)
+    print(f"{args.config}: OK (settings version {config.version})")
+    return 0
