@@ -366,7 +366,7 @@ class Cell:
                 pallet_id = self._read_tag()
             with timed("store", self._budget_io):
                 record = self._pallet(pallet_id)
-            with timed("acquire", cycle.acquire_budget_s + self.config.camera.frame_timeout_s):
+            with timed("acquire", cycle.acquire_budget_s):
                 frame = self._acquire()
             with timed("detect", 10.0):
                 used = self.correct(frame) if self.correct is not None else frame

@@ -18,13 +18,12 @@ import dataclasses
 import hashlib
 import json
 import os
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 from edge.camera.config import CameraConfig
-from edge.config import build, read_yaml, setting
+from edge.config import build, collect_errors, computed, read_yaml, setting
 from edge.detection.params import DetectionParams
 from edge.errors import ConfigError
 from edge.plc.config import PlcConfig
@@ -135,8 +134,8 @@ class CellConfig:
     journal: JournalSettings = setting(JournalSettings())
     logging: LoggingConfig = setting(LoggingConfig())
     demo: DemoConfig = setting(DemoConfig())
-    source: str = ""  # the file it came from (not a setting)
-    version: str = ""  # digest of the settings, recorded with every cycle (not a setting)
+    source: str = computed("")  # the file it came from
+    version: str = computed("")  # digest of the settings, recorded with every cycle
 
     @property
     def state_path(self) -> Path:
@@ -148,15 +147,8 @@ class CellConfig:
         return p if p.is_absolute() else self.state_path / p
 
 
-NOT_SETTINGS = ("source", "version")
-
-
 def parse_cell_config(data: Any, source: str) -> CellConfig:
     """Build the configuration from parsed YAML; ``source`` names it in errors."""
-    if isinstance(data, Mapping):
-        stray = [k for k in NOT_SETTINGS if k in data]
-        if stray:
-            raise ConfigError(f"{source}: {stray[0]}: not a setting (it is computed)")
     config = build(CellConfig, data, source)
     store = dataclasses.replace(config.store, path=str(config.in_state(config.store.path)))
     return dataclasses.replace(config, store=store, source=source, version=settings_digest(config))
@@ -168,32 +160,16 @@ def load_cell_config(path: str | Path) -> CellConfig:
 
 
 def check_cell_config(path: str | Path) -> list[str]:
-    """Every error of a configuration file (empty when it is good).
-
-    :func:`build` stops at the first error; here each top-level section is
-    built on its own, so a technician sees all broken sections at once.
-    """
+    """Every error of a configuration file (empty when it is good), not only the first."""
     try:
         data = read_yaml(path)
     except ConfigError as err:
         return [str(err)]
-    if not isinstance(data, Mapping):
-        return [f"{path}: <top level>: must be a mapping of sections"]
-    errors: list[str] = []
-    fields = {f.name: f for f in dataclasses.fields(CellConfig) if f.name not in NOT_SETTINGS}
-    for key in sorted(set(data) - set(fields)):
-        errors.append(f"{path}: {key}: unknown section; allowed: {sorted(fields)}")
-    for name, value in data.items():
-        if name not in fields:
-            continue
-        try:
-            build(CellConfig, {name: value}, str(path))
-        except ConfigError as err:
-            errors.append(str(err))
+    errors = collect_errors(CellConfig, data, str(path))
     if not errors:
         try:
             load_cell_config(path)
-        except ConfigError as err:  # a rule across sections
+        except ConfigError as err:
             errors.append(str(err))
     return errors
 
@@ -201,7 +177,6 @@ def check_cell_config(path: str | Path) -> list[str]:
 def settings_digest(config: CellConfig) -> str:
     """A short digest of every setting: cycles record which settings decided them."""
     values = dataclasses.asdict(config)
-    for key in NOT_SETTINGS:
-        values.pop(key, None)
+    del values["source"], values["version"]
     text = json.dumps(values, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]

@@ -58,7 +58,7 @@ def build(cls: type[T], data: Any, source: str, prefix: str = "") -> T:
     where = f"{source}: {prefix or '<top level>'}"
     if not isinstance(data, Mapping):
         raise ConfigError(f"{where}: must be a mapping, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    fields = _settings(cls)
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(fields)}")
@@ -71,6 +71,19 @@ def build(cls: type[T], data: Any, source: str, prefix: str = "") -> T:
         return cls(**values)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"{where}: {err}") from err
+
+
+def computed(default: Any) -> Any:
+    """A dataclass field that is not a setting: filled in by code, refused in YAML."""
+    return dataclasses.field(default=default, metadata={"computed": True})
+
+
+def _settings(cls: type) -> dict[str, dataclasses.Field[Any]]:
+    return {
+        f.name: f
+        for f in dataclasses.fields(cls)  # type: ignore[arg-type]
+        if not f.metadata.get("computed")
+    }
 
 
 def _convert(hint: Any, value: Any, meta: Mapping[str, Any], source: str, key: str) -> Any:
@@ -129,7 +142,7 @@ def describe(cls: type, prefix: str = "") -> list[tuple[str, Any, str, str]]:
     rows: list[tuple[str, Any, str, str]] = []
     hints = get_type_hints(cls)
     instance = cls()
-    for f in dataclasses.fields(cls):
+    for f in _settings(cls).values():
         key = f"{prefix}.{f.name}" if prefix else f.name
         hint = hints[f.name]
         if dataclasses.is_dataclass(hint):
@@ -167,3 +180,39 @@ def defaults_yaml(cls: type, section: str) -> str:
         comment = doc + (f" ({allowed})" if allowed else "")
         lines.append("  " * (len(groups) + 1) + f"{name}: {value}  # {comment}")
     return "\n".join(lines) + "\n"
+
+
+def collect_errors(cls: type, data: Any, source: str, prefix: str = "") -> list[str]:
+    """Every error :func:`build` would raise for ``data``, not only the first.
+
+    Each key is checked on its own (nested sections recursively); rules
+    across keys of a section are checked once its keys are all good.
+    """
+    if data is None:
+        return []
+    where = f"{source}: {prefix or '<top level>'}"
+    if not isinstance(data, Mapping):
+        return [f"{where}: must be a mapping, got {type(data).__name__}"]
+    fields = _settings(cls)
+    hints = get_type_hints(cls)
+    errors: list[str] = []
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        errors.append(f"{where}: unknown key(s) {unknown}; allowed: {sorted(fields)}")
+    for name, value in data.items():
+        if name not in fields:
+            continue
+        key = f"{prefix}.{name}" if prefix else name
+        if dataclasses.is_dataclass(hints[name]) and isinstance(value, Mapping):
+            errors += collect_errors(hints[name], value, source, key)
+            continue
+        try:
+            _convert(hints[name], value, fields[name].metadata, source, key)
+        except ConfigError as err:
+            errors.append(str(err))
+    if not errors:
+        try:
+            build(cls, data, source, prefix)
+        except ConfigError as err:
+            errors.append(str(err))
+    return errors

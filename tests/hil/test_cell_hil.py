@@ -1,0 +1,124 @@
+"""Hardware in the loop: the whole cell through its real interfaces.
+
+``edge run`` runs as a subprocess on ``configs/demo.yaml`` (its embedded peers
+off); this process holds the camera emulator, the RFID emulator on a pty, the
+model store's warehouse side, the robot (Modbus client, or a ``snap7`` PLC)
+and a fake ``NOTIFY_SOCKET``. Faults are injected while pallets go through.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+from itertools import pairwise
+from pathlib import Path
+
+import pytest
+
+from edge.camera import Fault
+from edge.demo import PalletOutcome
+from edge.plc.codes import REASON_CODES
+from edge.result import ReasonCode
+from edge.rfid.emulator import Faults
+
+from .rig import MODBUS_PORT, HeartbeatSampler, Rig, longest_gap
+
+MISSING = REASON_CODES[ReasonCode.PARCEL_MISSING]
+
+
+def assert_pallet_ended_right(p: PalletOutcome) -> None:
+    if p.expected_verdict == "OK":
+        assert p.outcome == "emptied", p
+        assert p.missed_picks == 0, p
+        assert len(p.picked) == len(set(p.picked)) == p.parcels, p
+    else:
+        assert p.outcome == "rejected", p
+        assert p.reason_code == MISSING, p
+        assert p.reason_parcel == p.target, p  # the PLC was told which parcel is missing
+
+
+def test_pallets_go_through_with_faults_and_a_stall(tmp_path: Path) -> None:
+    pallets = ["clean", "missing", "clean", "partial"]
+    with Rig(tmp_path, pallets) as rig:
+        rig.start_service()
+        sampler = HeartbeatSampler(MODBUS_PORT)
+        robot = rig.start_robot()
+        try:
+            # Camera drops the image connection mid-block during the first pallet.
+            rig.wait_until(lambda: len(robot.jobs) >= 1, 30, "the first answer")
+            rig.camera.inject(Fault.CLOSE_MID_BLOCK)
+            # RFID garbage while the second pallet is read.
+            rig.wait_until(lambda: len(rig.world.history) >= 2, 30, "the second pallet")
+            rig.reader.faults = Faults(garbage=True)
+            time.sleep(1.0)
+            rig.reader.faults = Faults()
+            # The robot's PLC drops off the network for longer than the peer timeout.
+            rig.wait_until(lambda: len(rig.world.history) >= 3, 30, "the third pallet")
+            robot.go_offline(2.5)
+            sampler.go_offline(2.5)
+            rig.wait_until(
+                lambda: "PLC" in rig.log() and "lost" in rig.log().lower(), 10, "PLC lost"
+            )
+            rig.wait_until(lambda: not robot._offline.is_set(), 10, "the robot back online")
+            # A camera that stops answering mid-frame: the acquire stage overruns its budget.
+            jobs = len(robot.jobs)
+            rig.wait_until(lambda: len(robot.jobs) > jobs, 30, "a request after the PLC came back")
+            stall_at = time.monotonic()
+            rig.camera.inject(Fault.STALL)
+            rig.wait_until(rig.world.finished.is_set, 90, "every pallet through the cell")
+            done_at = time.monotonic()
+        finally:
+            sampler.close()
+        code, took = rig.terminate()
+        log = rig.log()
+
+        for p in rig.world.history:
+            assert_pallet_ended_right(p)
+        assert [p.scenario for p in rig.world.history] == pallets
+
+        # The stall held the heartbeat and the watchdog; both run otherwise.
+        hb_gap, hb_at = longest_gap(sampler.changes(), stall_at, done_at)
+        wd = rig.notify.times("WATCHDOG=1")
+        wd_gap, wd_at = longest_gap(wd, stall_at, done_at)
+        assert hb_gap >= 1.5 and wd_gap >= 1.5, (hb_gap, wd_gap, log)
+        assert abs(hb_at - wd_at) < 1.0  # the same stall
+        assert "cycle stalled: stage acquire" in log
+        steady = [b - a for a, b in pairwise(wd) if b < stall_at]
+        assert steady and sorted(steady)[len(steady) // 2] < 0.7, steady
+
+        # SIGTERM ends it within the grace period, telling systemd.
+        assert code == 0, log
+        assert took < 5.0 + 1.0
+        assert rig.notify.times("STOPPING=1")
+
+        # Every answer the robot got is in the journal once, with the same verdict.
+        answered = {job: verdict for job, verdict, _ in robot.jobs}
+        rows = journal_rows(tmp_path)
+        jobs_in_journal = [job for job, _ in rows]
+        assert len(jobs_in_journal) == len(set(jobs_in_journal))
+        verdict_names = {1: "OK", 2: "NOK", 3: "FAULT"}
+        journal = dict(rows)
+        for job, verdict in answered.items():
+            if job in journal:
+                assert journal[job] == verdict_names[verdict], job
+        cell_answers = {j for j, v in answered.items() if v in (1, 2)}
+        assert cell_answers <= set(journal), cell_answers - set(journal)
+        # The injected faults were seen, said and survived.
+        assert "RFID" in log or "rfid" in log
+
+
+def journal_rows(state: Path) -> list[tuple[int, str]]:
+    with sqlite3.connect(state / "journal.sqlite3") as db:
+        return [(int(j), str(v)) for j, v in db.execute("SELECT job_id, verdict FROM cycles")]
+
+
+@pytest.mark.parametrize("protocol", ["s7"])
+def test_pallets_go_through_an_s7_plc(tmp_path: Path, protocol: str) -> None:
+    with Rig(tmp_path, ["clean", "missing"], protocol=protocol) as rig:
+        rig.start_service()
+        rig.start_robot()
+        rig.wait_until(rig.world.finished.is_set, 60, "both pallets through the cell")
+        code, _ = rig.terminate()
+        assert code == 0, rig.log()
+        for p in rig.world.history:
+            assert_pallet_ended_right(p)
