@@ -102,17 +102,24 @@ class Service:
 
     def close(self) -> None:
         self.notifier.stopping("stopping")
-        for name, close in self.first:
-            try:
-                close()
-            except Exception:
-                logger.exception("closing %s failed", name)
+        if self.first:
+            # Peers that may wait for the cell (a robot waiting for its pick's
+            # acknowledgement) stop while the loop still turns.
+            first = threading.Thread(target=_close_all, args=(self.first,), daemon=True)
+            first.start()
+            while first.is_alive():
+                self.cell.tick()
+                first.join(self.config.cycle.tick_s)
         self.cell.close()
-        for name, close in reversed(self.closers):
-            try:
-                close()
-            except Exception:
-                logger.exception("closing %s failed", name)
+        _close_all(list(reversed(self.closers)))
+
+
+def _close_all(closers: list[tuple[str, Callable[[], Any]]]) -> None:
+    for name, close in closers:
+        try:
+            close()
+        except Exception:
+            logger.exception("closing %s failed", name)
 
 
 def status_line(health: dict[str, Any]) -> str:
@@ -133,6 +140,8 @@ def setup_logging(level: str, target: str) -> str:
     for handler in list(root.handlers):
         root.removeHandler(handler)
     root.setLevel(level)
+    # pymodbus logs every frame at DEBUG: too much even for a technician's DEBUG.
+    logging.getLogger("pymodbus").setLevel(max(logging.getLevelName(level), logging.INFO))
     use_journal = target == "journald" or (target == "auto" and "JOURNAL_STREAM" in os.environ)
     if use_journal:
         try:
