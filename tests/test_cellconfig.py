@@ -6,7 +6,12 @@ from pathlib import Path
 
 import pytest
 
-from edge.cellconfig import check_cell_config, load_cell_config, parse_cell_config
+from edge.cellconfig import (
+    check_cell_config,
+    load_cell_config,
+    parse_cell_config,
+    reference_markdown,
+)
 from edge.cli import main
 from edge.errors import ConfigError
 
@@ -84,3 +89,9 @@ def test_settings_version_follows_the_settings() -> None:
     c = parse_cell_config({"cycle": {"stall_s": 4.0}}, "a.yaml")
     assert a.version == b.version != c.version
     assert len(a.version) == 12
+
+
+def test_configuration_reference_is_current() -> None:
+    text = (ROOT / "docs" / "configuration.md").read_text()
+    assert text == reference_markdown(), "regenerate: edge config reference > docs/configuration.md"
+    assert "| `cycle.stall_s` |" in text and "| `camera.frontend.modulation` |" in text

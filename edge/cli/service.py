@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from edge.cellconfig import check_cell_config, load_cell_config
+from edge.cellconfig import check_cell_config, load_cell_config, reference_markdown
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -19,6 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     check = csub.add_parser("check", help="validate a cell configuration; exit 0 when good")
     check.add_argument("config", type=Path, help="cell configuration (.yaml)")
     check.set_defaults(func=cmd_config_check)
+    ref = csub.add_parser("reference", help="every key as a Markdown table (docs/configuration.md)")
+    ref.set_defaults(func=cmd_config_reference)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -38,4 +40,9 @@ def cmd_config_check(args: argparse.Namespace) -> int:
         return 1
     config = load_cell_config(args.config)
     print(f"{args.config}: OK (settings version {config.version})")
+    return 0
+
+
+def cmd_config_reference(args: argparse.Namespace) -> int:
+    print(reference_markdown(), end="")
     return 0
