@@ -333,9 +333,7 @@ def build(spec: SceneSpec, seed: int) -> SimulatedScene:
     )
 
 
-def rerender(
-    scene: SimulatedScene, removed: Collection[str], rng: np.random.Generator
-) -> Frame:
+def rerender(scene: SimulatedScene, removed: Collection[str], rng: np.random.Generator) -> Frame:
     """A new frame of ``scene`` with the parcels ``removed`` taken away (fresh sensor noise)."""
     if scene.pose is None:
         raise ValueError("this scene was not made by build(); it cannot be rendered again")
