@@ -37,6 +37,7 @@ class FaultCode(StrEnum):
     STORE_CONFLICT = "STORE_CONFLICT"  # two writers: the later one must re-read
     PLC_LOST = "PLC_LOST"
     PLC_BAD_REQUEST = "PLC_BAD_REQUEST"  # the PLC wrote nonsense (job id, picked index)
+    JOURNAL_FAULT = "JOURNAL_FAULT"  # the cycle journal cannot be read or written
 
 
 class EdgeError(Exception):
@@ -207,3 +208,13 @@ class PlcStateError(EdgeError):
     For instance a result for a job that is not (or no longer) waiting for one:
     the PLC already got an answer for it (a timeout) or never asked for it.
     """
+
+
+class JournalError(EdgeError):
+    """The cycle journal cannot be opened, read or written (names the file or folder).
+
+    A failed write leaves nothing behind: no row, no frame file. The cell goes
+    on and reports the fault.
+    """
+
+    fault = FaultCode.JOURNAL_FAULT

@@ -104,6 +104,7 @@ FAULT_CODES: dict[FaultCode, int] = {
     FaultCode.STORE_CONFLICT: 241,
     FaultCode.PLC_LOST: 250,
     FaultCode.PLC_BAD_REQUEST: int(RequestError.PLC_BAD_REQUEST),
+    FaultCode.JOURNAL_FAULT: 280,
 }
 
 _DESCRIPTIONS: dict[str, str] = {
@@ -130,6 +131,7 @@ _DESCRIPTIONS: dict[str, str] = {
     "STORE_CONFLICT": "the model store was changed by another writer",
     "PLC_LOST": "the PLC link was lost",
     "PLC_BAD_REQUEST": "the PLC wrote something the appliance cannot use",
+    "JOURNAL_FAULT": "the cycle journal cannot be written (disk full, file damaged)",
     "JOB_ID_ZERO": "trigger raised with job_id 0: job ids are 1..65535",
     "JOB_ID_REPEATED": "trigger raised with the previous request's job_id: use a new one",
     "JOB_ID_CHANGED": "job_id changed while a request runs: wait for its answer",

@@ -1,0 +1,35 @@
+"""The cycle journal: every cycle in SQLite, the frames worth keeping on disk.
+
+The cell uses it like this::
+
+    journal = Journal(config, state_dir)     # JournalConfig, the ``journal:`` section
+    number = journal.record(CycleRecord(...))  # JournalError: nothing was written
+    journal.last()                           # from any thread (health server)
+    journal.close()
+
+``edge cycles list|show|export`` reads it (read-only) while the service writes.
+"""
+
+from edge.journal.config import JournalConfig
+from edge.journal.journal import Journal
+from edge.journal.record import (
+    VERDICTS,
+    CycleRecord,
+    CycleSummary,
+    CycleVerdict,
+    FrameState,
+    JournalEntry,
+    entry_data,
+)
+
+__all__ = [
+    "VERDICTS",
+    "CycleRecord",
+    "CycleSummary",
+    "CycleVerdict",
+    "FrameState",
+    "Journal",
+    "JournalConfig",
+    "JournalEntry",
+    "entry_data",
+]

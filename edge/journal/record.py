@@ -1,0 +1,221 @@
+"""What the journal keeps of one cycle, and its plain-data form.
+
+The cell fills a :class:`CycleRecord`; the journal gives it back inside a
+:class:`JournalEntry` (with the cycle number and what became of its frame), or
+as a :class:`CycleSummary` for listings. Everything here is pure: no files, no
+SQLite.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from enum import StrEnum
+from typing import Any, Literal, get_args
+
+import numpy as np
+
+from edge.errors import FaultCode
+from edge.frame import Frame
+from edge.model import PalletModel, model_to_dict
+from edge.result import Detection, Reason, ReasonCode
+
+CycleVerdict = Literal["OK", "NOK", "FAULT"]
+VERDICTS: tuple[str, ...] = get_args(CycleVerdict)
+
+
+class FrameState(StrEnum):
+    """What became of a cycle's frame."""
+
+    NONE = "none"  # the cycle had no frame (a fault before the image was taken)
+    NOT_KEPT = "not_kept"  # an OK frame outside the sample (keep_ok_frames_every)
+    KEPT = "kept"  # on disk, in the frames folder
+    PRUNED = "pruned"  # was kept, deleted later to stay within max_frames_mb
+
+
+@dataclass(frozen=True, eq=False)
+class CycleRecord:
+    """One cycle as the cell saw it.
+
+    ``timings_ms`` maps stage names to milliseconds; its ``total`` entry, when
+    there is one, is the whole cycle (else the stages are summed).
+    ``message`` is the cause and hint of a fault (empty for OK/NOK), ``code``
+    the number the PLC was given.
+    """
+
+    started_utc: datetime
+    pallet_id: str | None
+    job_id: int | None
+    trigger: str
+    verdict: CycleVerdict
+    code: int
+    reasons: tuple[Reason, ...] = ()
+    fault: str | None = None
+    message: str = ""
+    detection: Detection | None = None
+    timings_ms: Mapping[str, float] = field(default_factory=dict)
+    settings_version: str = ""
+    frame: Frame | None = None
+    model: PalletModel | None = None
+    model_version: int | None = None
+
+    def __post_init__(self) -> None:
+        # Invariants the cell must keep; breaking one is a bug in the caller.
+        if self.started_utc.tzinfo is None:
+            raise ValueError("CycleRecord.started_utc must be timezone-aware")
+        if self.verdict not in VERDICTS:
+            raise ValueError(f"CycleRecord.verdict must be one of {VERDICTS}, got {self.verdict!r}")
+        if self.fault is not None and self.fault not in set(FaultCode):
+            raise ValueError(f"CycleRecord.fault must be a FaultCode value, got {self.fault!r}")
+        if self.verdict == "FAULT" and self.fault is None:
+            raise ValueError("CycleRecord: a FAULT cycle needs its fault code")
+        for name, ms in self.timings_ms.items():
+            if not math.isfinite(ms):
+                raise ValueError(f"CycleRecord.timings_ms[{name!r}] must be finite, got {ms!r}")
+
+    @property
+    def total_ms(self) -> float:
+        return total_ms(self.timings_ms)
+
+
+@dataclass(frozen=True, eq=False)
+class JournalEntry:
+    """A recorded cycle: its number, when it was written, and the record.
+
+    ``record.frame`` is the kept frame (``None`` unless ``frame_state`` is
+    KEPT and it was asked for); ``frame_dir`` is where it is on disk.
+    """
+
+    number: int
+    recorded_utc: datetime
+    record: CycleRecord
+    frame_state: FrameState
+    frame_dir: str | None  # as stored: relative to the journal file's folder, or absolute
+    frame_bytes: int
+
+
+@dataclass(frozen=True)
+class CycleSummary:
+    """One line of ``edge cycles list``: read without parsing models or frames."""
+
+    number: int
+    started_utc: datetime
+    pallet_id: str | None
+    verdict: CycleVerdict
+    code: int
+    first_reason: str  # "PARCEL_MISSING C4", a fault code, or ""
+    total_ms: float
+    frame_state: FrameState
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "number": self.number,
+            "started_utc": iso(self.started_utc),
+            "pallet_id": self.pallet_id,
+            "verdict": self.verdict,
+            "code": self.code,
+            "first_reason": self.first_reason,
+            "total_ms": round(self.total_ms, 3),
+            "frame": self.frame_state.value,
+        }
+
+
+# --------------------------------------------------------------------------- plain data
+
+
+def iso(moment: datetime) -> str:
+    """UTC ISO 8601 with microseconds (sortable as text)."""
+    return moment.astimezone(UTC).isoformat(timespec="microseconds")
+
+
+def parse_iso(text: str) -> datetime:
+    moment = datetime.fromisoformat(text)
+    if moment.tzinfo is None:
+        raise ValueError(f"time {text!r} has no timezone")
+    return moment
+
+
+def total_ms(timings: Mapping[str, float]) -> float:
+    if "total" in timings:
+        return float(timings["total"])
+    return float(sum(timings.values()))
+
+
+def first_reason(reasons: tuple[Reason, ...], fault: str | None) -> str:
+    if reasons:
+        r = reasons[0]
+        return f"{r.code.value} {r.parcel}" if r.parcel else r.code.value
+    return fault or ""
+
+
+def reasons_data(reasons: tuple[Reason, ...]) -> list[dict[str, Any]]:
+    return [r.to_dict() for r in reasons]
+
+
+def reasons_from_data(data: Any) -> tuple[Reason, ...]:
+    """Reasons back from :func:`reasons_data`; ``ValueError``/``KeyError`` when malformed."""
+    if not isinstance(data, list):
+        raise ValueError("reasons must be a list")
+    return tuple(Reason(ReasonCode(r["code"]), r.get("parcel"), r.get("detail", "")) for r in data)
+
+
+def detection_data(detection: Detection) -> dict[str, Any]:
+    """A detection in the spec's result layout, at full precision (no rounding).
+
+    :func:`edge.result.detection_from_dict` reads it back unchanged.
+    """
+    return {
+        "pallet_id": detection.pallet_id,
+        "verdict": detection.verdict.value,
+        "reasons": reasons_data(detection.reasons),
+        "parcels": [dataclasses.asdict(p) for p in detection.parcels],
+        "timing_ms": {k: float(v) for k, v in detection.timing_ms.items()},
+        "diagnostics": plain(detection.diagnostics),
+    }
+
+
+def plain(value: Any) -> Any:
+    """JSON-ready copy of diagnostics: numpy scalars and arrays become numbers and lists."""
+    if isinstance(value, Mapping):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if value is None or isinstance(value, str | int | float | bool):
+        return value
+    raise TypeError(f"cannot journal a {type(value).__name__} in the diagnostics")
+
+
+def entry_data(entry: JournalEntry) -> dict[str, Any]:
+    """Everything about a recorded cycle as plain data (``edge cycles show --json``)."""
+    r = entry.record
+    return {
+        "number": entry.number,
+        "recorded_utc": iso(entry.recorded_utc),
+        "started_utc": iso(r.started_utc),
+        "pallet_id": r.pallet_id,
+        "job_id": r.job_id,
+        "trigger": r.trigger,
+        "verdict": r.verdict,
+        "code": r.code,
+        "reasons": reasons_data(r.reasons),
+        "fault": r.fault,
+        "message": r.message,
+        "timings_ms": dict(r.timings_ms),
+        "total_ms": r.total_ms,
+        "settings_version": r.settings_version,
+        "model_version": r.model_version,
+        "frame": {
+            "state": entry.frame_state.value,
+            "dir": entry.frame_dir,
+            "bytes": entry.frame_bytes,
+        },
+        "detection": detection_data(r.detection) if r.detection is not None else None,
+        "model": model_to_dict(r.model) if r.model is not None else None,
+    }
