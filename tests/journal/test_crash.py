@@ -1,0 +1,82 @@
+"""kill -9 of a process in the middle of journalling: nothing partial survives it."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from edge.frame import load_frame
+from edge.journal import FrameState, Journal, JournalConfig
+from edge.model import load_model
+
+from .common import cycle
+
+WRITER = Path(__file__).with_name("writer.py")
+
+
+@pytest.mark.parametrize(
+    ("records_before_kill", "delay_s"), [(1, 0.0), (6, 0.004), (13, 0.011)]
+)  # a record with a frame takes ~10-20 ms: the kill lands at different stages of the next
+def test_kill_9_while_recording_leaves_whole_cycles_only(
+    tmp_path: Path, records_before_kill: int, delay_s: float
+) -> None:
+    writer = subprocess.Popen(
+        [sys.executable, str(WRITER), str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert writer.stdout is not None
+    committed = 0
+    try:
+        assert writer.stdout.readline().strip() == "ready", writer.stderr and writer.stderr.read()
+        for _ in range(records_before_kill):
+            line = writer.stdout.readline()
+            assert line, writer.stderr.read() if writer.stderr else "writer died"
+            committed = int(line)
+        time.sleep(delay_s)
+    finally:
+        os.kill(writer.pid, signal.SIGKILL)
+        rest, _ = writer.communicate(timeout=60)
+    assert writer.returncode == -signal.SIGKILL
+    committed = max([committed, *(int(line) for line in rest.split())])
+
+    raw = sqlite3.connect(tmp_path / "journal.sqlite")
+    try:
+        assert raw.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    finally:
+        raw.close()
+    # Before any cleaning: every row is whole, and every kept frame it names is on disk.
+    with Journal.open_read_only(tmp_path / "journal.sqlite") as reader:
+        numbers = sorted(s.number for s in reader.list(limit=10_000))
+        # every cycle reported as recorded is there; one more may have committed
+        # between its COMMIT and its print
+        assert committed <= len(numbers) <= committed + 1
+        assert numbers == list(range(1, len(numbers) + 1))
+        kept = set()
+        for n in numbers:
+            entry = reader.get(n, with_frame=True)  # parses: nothing half-written
+            want = cycle(("NOK", "OK", "FAULT_EARLY", "FAULT")[(n - 1) % 4], (n - 1) % 4)
+            assert entry.record.verdict == want.verdict and entry.record.code == want.code
+            if want.frame is not None:
+                assert entry.frame_state is FrameState.KEPT
+                folder = reader.frame_folder(entry)
+                assert folder is not None
+                kept.add(folder.name)
+                load_frame(folder / "frame.npz")
+                load_model(folder / "model.yaml")
+    leftovers = sorted(p.name for p in (tmp_path / "frames").iterdir() if p.name not in kept)
+    print(f"after {committed} records: {len(numbers)} rows, leftovers {leftovers}")
+
+    # The next writer removes the leftovers (a temp folder, a folder whose row did
+    # not commit) and goes on with the next number.
+    with Journal(JournalConfig(keep_ok_frames_every=1), tmp_path) as journal:
+        assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == sorted(kept)
+        assert journal.record(cycle("NOK")) == len(numbers) + 1
