@@ -11,11 +11,12 @@ from edge.config import setting
 class JournalConfig:
     """Where the cycle journal lives and how much of it is kept.
 
-    A row takes about 5 KB (the detection with its poses and diagnostics; the
-    model is stored once per distinct model); a kept frame about 45 KB (frame
-    file and model YAML of a 64x50 image). At one cycle every 20 s that is
-    about 22 MB of rows a day: set ``max_cycles`` or ``max_age_days`` on a
-    small disk.
+    Measured (``bench/journal_bench.py``, 24-parcel loads): a row of an OK or
+    NOK cycle takes about 6.5 KB (the detection at full precision with its
+    poses and diagnostics; each distinct model is stored once), a fault row
+    without a detection about 0.5 KB, a kept frame about 43 KB (frame file
+    and model YAML of a 64x50 image). At one cycle every 20 s that is about
+    28 MB of rows a day: set ``max_cycles`` or ``max_age_days`` on a small disk.
     """
 
     path: str = setting(

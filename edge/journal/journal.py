@@ -355,15 +355,20 @@ class Journal:
         """Journal one cycle; returns its number (1, 2, ...).
 
         Raises :class:`JournalError` when it cannot be written; then nothing of
-        it is: no row, no frame file.
+        it is: no row, no frame file. Readers do not wait for it (their own
+        connection sees the cycle once it is committed); another writer thread does.
         """
+        with self._write_lock:
+            return self._record(cycle)
+
+    def _record(self, cycle: CycleRecord) -> int:
         self._db()
         keep, ok_count = self._keeps_frame(cycle)
         row, model = self._row(cycle, keep)
         staged = self._stage(cycle) if keep else None
         final: Path | None = None
         try:
-            with self._write_lock, self._transaction("record a cycle") as db:
+            with self._transaction("record a cycle") as db:
                 number = (
                     1
                     + db.execute(

@@ -504,3 +504,35 @@ def test_one_writer_thread_and_readers_in_other_threads(state: Path) -> None:
     assert max(seen) == count and len(set(seen)) > 1  # the readers saw it grow
     with Journal.open_read_only(state / "journal.sqlite") as j:
         assert [s.number for s in j.list(limit=1000)] == list(range(count, 0, -1))
+
+
+def test_the_file_is_in_wal_mode_and_commits_are_synchronous_full(journal: Journal) -> None:
+    journal.record(cycle("NOK"))
+    raw = sqlite3.connect(journal.path)
+    try:
+        assert raw.execute("PRAGMA journal_mode").fetchone()[0] == "wal"  # kept in the file
+        assert raw.execute("PRAGMA application_id").fetchone()[0] == APPLICATION_ID
+        assert raw.execute("PRAGMA user_version").fetchone()[0] == 1
+    finally:
+        raw.close()
+    writer = journal._writer  # synchronous is per connection: ask the writer's own
+    assert writer is not None
+    assert writer.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
+
+
+def test_the_journal_section_is_built_and_checked_like_every_other() -> None:
+    from edge.config import build, defaults_yaml
+    from edge.errors import ConfigError
+
+    config = build(
+        JournalConfig, {"keep_ok_frames_every": 10, "max_frames_mb": 200}, "cell.yaml", "journal"
+    )
+    assert config == JournalConfig(keep_ok_frames_every=10, max_frames_mb=200.0)
+    with pytest.raises(ConfigError, match="cell.yaml: journal.keep_ok_frames_every: must be in"):
+        build(JournalConfig, {"keep_ok_frames_every": -1}, "cell.yaml", "journal")
+    with pytest.raises(ConfigError, match="cell.yaml: journal.max_frames_mb: must be in"):
+        build(JournalConfig, {"max_frames_mb": 0}, "cell.yaml", "journal")
+    with pytest.raises(ConfigError, match="unknown key"):
+        build(JournalConfig, {"frames": "x"}, "cell.yaml", "journal")
+    text = defaults_yaml(JournalConfig, "journal")
+    assert "  keep_ok_frames_every: 0  # keep the frame of every Nth OK cycle" in text
