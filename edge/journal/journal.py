@@ -323,10 +323,11 @@ class Journal:
             yield db
             db.execute("COMMIT")
         except BaseException as err:
-            try:
-                db.execute("ROLLBACK")
-            except sqlite3.Error:
-                logger.exception("%s: rollback failed", self.path)
+            if db.in_transaction:  # a failed COMMIT may have rolled back already
+                try:
+                    db.execute("ROLLBACK")
+                except sqlite3.Error:
+                    logger.exception("%s: rollback failed", self.path)
             if isinstance(err, sqlite3.Error | OSError):
                 raise JournalError(f"{self.path}: cannot {what}: {err}") from err
             raise
@@ -399,7 +400,7 @@ class Journal:
             if final is not None:
                 _remove(final)
             if isinstance(err, OSError):
-                raise JournalError(f"{self.frames_dir}: cannot keep a frame: {err}") from err
+                raise JournalError(f"{self.frames_dir}: cannot keep the frame: {err}") from err
             raise
         self._ok_with_frame = ok_count
         self._kept_bytes += (staged.nbytes if staged else 0) - housekeeping.freed_bytes
@@ -467,7 +468,7 @@ class Journal:
             temp.chmod(FOLDER_MODE)  # mkdtemp makes it private; technicians read frames
         except OSError as err:
             raise JournalError(
-                f"{self.frames_dir}: cannot keep a frame: {err.strerror or err}"
+                f"{self.frames_dir}: cannot keep the frame: {err.strerror or err}"
             ) from err
         try:
             files = [temp / FRAME_FILE]
@@ -482,7 +483,9 @@ class Journal:
         except BaseException as err:
             _remove(temp)
             if isinstance(err, OSError):
-                raise JournalError(f"{temp}: cannot keep a frame: {err.strerror or err}") from err
+                raise JournalError(
+                    f"{self.frames_dir}: cannot keep the frame: {err.strerror or err}"
+                ) from err
             raise
 
     def _housekeep(self, db: sqlite3.Connection, number: int, added: int) -> _Housekeeping:

@@ -80,3 +80,33 @@ def test_kill_9_while_recording_leaves_whole_cycles_only(
     with Journal(JournalConfig(keep_ok_frames_every=1), tmp_path) as journal:
         assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == sorted(kept)
         assert journal.record(cycle("NOK")) == len(numbers) + 1
+
+
+FULL_WRITER = Path(__file__).with_name("fullwriter.py")
+
+
+@pytest.mark.parametrize(
+    ("limit", "failing"),
+    [
+        (20_000, "frames: cannot keep the frame: File too large"),  # the frame file fails
+        (60_000, "journal.sqlite: cannot record a cycle: "),  # the frame fits, the commit fails
+    ],
+)
+def test_a_full_disk_fails_the_record_cleanly_and_the_journal_goes_on(
+    tmp_path: Path, limit: int, failing: str
+) -> None:
+    done = subprocess.run(
+        [sys.executable, str(FULL_WRITER), str(tmp_path), str(limit)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    error, frames, count, recorded = done.stdout.splitlines()
+    assert error.startswith("error ") and failing in error, error
+    assert str(tmp_path) in error  # names the file or folder
+    assert frames == "frames cycle-00000001"  # no temporary folder, no frame without a row
+    assert count == "count 1"
+    assert recorded == "recorded 2"  # the failed cycle's number is not skipped
+    assert "Traceback" not in done.stderr, done.stderr
