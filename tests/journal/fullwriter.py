@@ -1,7 +1,7 @@
 """Journal cycles while the kernel refuses to grow files beyond a size (RLIMIT_FSIZE),
 as on a full disk. For the failure tests.
 
-python fullwriter.py STATE_DIR LIMIT_BYTES
+python fullwriter.py STATE_DIR LIMIT_BYTES CYCLES.pickle
     records one NOK cycle, then with the limit set tries another and prints the
     JournalError's message (or "recorded N"), then lifts the limit, prints what
     is in the frames folder, records again and prints its number.
@@ -9,21 +9,19 @@ python fullwriter.py STATE_DIR LIMIT_BYTES
 
 from __future__ import annotations
 
+import pickle
 import resource
 import signal
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # for tests.journal.common
-
 from edge.errors import JournalError
 from edge.journal import Journal, JournalConfig
-from tests.journal.common import cycle
 
 if __name__ == "__main__":
     state, limit = Path(sys.argv[1]), int(sys.argv[2])
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write beyond the limit fails with EFBIG
-    records = [cycle("NOK", k) for k in range(3)]
+    records = pickle.loads(Path(sys.argv[3]).read_bytes())  # three NOK cycles
     with Journal(JournalConfig(), state) as journal:
         journal.record(records[0])
         soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import sqlite3
 import subprocess
@@ -19,6 +20,13 @@ from edge.model import load_model
 from .common import cycle
 
 WRITER = Path(__file__).with_name("writer.py")
+KINDS = ("NOK", "OK", "FAULT_EARLY", "FAULT")
+
+
+def pickled(path: Path, *kinds: str) -> str:
+    """The cycles for a writer process, made here once (scenes are cached)."""
+    path.write_bytes(pickle.dumps([cycle(kind, k) for k, kind in enumerate(kinds)]))
+    return str(path)
 
 
 @pytest.mark.parametrize(
@@ -28,7 +36,7 @@ def test_kill_9_while_recording_leaves_whole_cycles_only(
     tmp_path: Path, records_before_kill: int, delay_s: float
 ) -> None:
     writer = subprocess.Popen(
-        [sys.executable, str(WRITER), str(tmp_path)],
+        [sys.executable, str(WRITER), str(tmp_path), pickled(tmp_path / "c.pickle", *KINDS)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -63,7 +71,7 @@ def test_kill_9_while_recording_leaves_whole_cycles_only(
         kept = set()
         for n in numbers:
             entry = reader.get(n, with_frame=True)  # parses: nothing half-written
-            want = cycle(("NOK", "OK", "FAULT_EARLY", "FAULT")[(n - 1) % 4], (n - 1) % 4)
+            want = cycle(KINDS[(n - 1) % 4], (n - 1) % 4)
             assert entry.record.verdict == want.verdict and entry.record.code == want.code
             if want.frame is not None:
                 assert entry.frame_state is FrameState.KEPT
@@ -96,7 +104,13 @@ def test_a_full_disk_fails_the_record_cleanly_and_the_journal_goes_on(
     tmp_path: Path, limit: int, failing: str
 ) -> None:
     done = subprocess.run(
-        [sys.executable, str(FULL_WRITER), str(tmp_path), str(limit)],
+        [
+            sys.executable,
+            str(FULL_WRITER),
+            str(tmp_path),
+            str(limit),
+            pickled(tmp_path / "c.pickle", "NOK", "NOK", "NOK"),
+        ],
         capture_output=True,
         text=True,
         timeout=120,
