@@ -122,8 +122,7 @@ def show_text(entry: JournalEntry, folder: Path | None) -> str:
     if r.model is not None:
         lines.append(f"  model       {r.model.pallet_id}, {len(r.model)} parcels")
     if r.detection is not None:
-        lines.append("  detection:")
-        lines += ["    " + line for line in summary(r.detection, "result").splitlines()]
+        lines += ["  " + line for line in summary(r.detection, "detection").splitlines()]
     return "\n".join(lines)
 
 
