@@ -9,6 +9,7 @@ import tempfile
 from pathlib import Path
 
 from edge.errors import FrameError, JournalError
+from edge.frame import load_frame
 from edge.journal.record import JournalEntry, entry_data, first_reason
 from edge.model import save_model
 
@@ -46,8 +47,6 @@ def write_case(entry: JournalEntry, frame_file: Path, out_dir: Path, journal: Pa
 def _fill(folder: Path, entry: JournalEntry, frame_file: Path, journal: Path, final: Path) -> None:
     record = entry.record
     try:
-        from edge.frame import load_frame
-
         load_frame(frame_file)  # hand over nothing that edge detect would refuse
     except FrameError as err:
         raise JournalError(f"cycle {entry.number}: its kept frame cannot be read: {err}") from err

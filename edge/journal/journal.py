@@ -47,6 +47,7 @@ from urllib.parse import quote
 from edge.errors import EdgeError, FrameError, JournalError
 from edge.frame import load_frame, save_frame
 from edge.journal.config import JournalConfig
+from edge.journal.export import write_case
 from edge.journal.record import (
     CycleRecord,
     CycleSummary,
@@ -663,8 +664,6 @@ class Journal:
         ``out_dir`` must not exist or be empty. Raises :class:`JournalError`
         when the frame was not kept or was pruned.
         """
-        from edge.journal.export import write_case  # the case layout is its own concern
-
         entry = self.get(number)
         folder = self.frame_folder(entry)
         if folder is None:
