@@ -92,6 +92,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=200)
     parser.add_argument("--dir", type=Path, default=None, help="state folder's file system")
+    parser.add_argument(
+        "--prefill", type=int, default=10_000, help="rows of the steady-state journal"
+    )
     args = parser.parse_args()
     n = args.cycles
     made = cycles()
@@ -139,6 +142,25 @@ def main() -> None:
             )
             if kind == "NOK":
                 saved = reads
+        # Steady state: a full journal where every record deletes the oldest row
+        # (max_cycles) and prunes the oldest frame (max_frames_mb).
+        state = base / "full"
+        state.mkdir()
+        per_frame = sizes["kept frame (frame.npz + model.yaml)"]
+        config = JournalConfig(max_cycles=args.prefill, max_frames_mb=50 * per_frame / 1e6)
+        with Journal(config, state) as journal:
+            fill = time.perf_counter()
+            for _ in range(args.prefill):
+                journal.record(made["OK"])
+            for _ in range(60):
+                journal.record(made["NOK"])
+            fill = time.perf_counter() - fill
+            wall, cpu = timed(lambda k, j=journal: j.record(made["NOK"]), n)  # type: ignore[misc]
+            label = (
+                f"record, NOK frame kept, {journal.count():,} rows, oldest row deleted "
+                "and oldest frame pruned each time"
+            )
+            print(row(label, wall, cpu))
         frames = base / "plain"
         frames.mkdir()
         nok = made["NOK"]
@@ -160,6 +182,7 @@ def main() -> None:
         print("\n| what | bytes |\n|---|---:|")
         for label, value in sizes.items():
             print(f"| {label} | {value:,.0f} |")
+        print(f"\n(filling the steady-state journal with {args.prefill:,} rows took {fill:.1f} s)")
 
 
 if __name__ == "__main__":
