@@ -465,6 +465,7 @@ class Journal:
         """Frame file and model YAML in a temporary folder, on disk when this returns."""
         assert cycle.frame is not None
         try:
+            self.frames_dir.mkdir(parents=True, exist_ok=True)  # again, if removed by hand
             temp = Path(tempfile.mkdtemp(prefix=TEMP_PREFIX, dir=self.frames_dir))
             temp.chmod(FOLDER_MODE)  # mkdtemp makes it private; technicians read frames
         except OSError as err:

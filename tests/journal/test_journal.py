@@ -536,3 +536,14 @@ def test_the_journal_section_is_built_and_checked_like_every_other() -> None:
         build(JournalConfig, {"frames": "x"}, "cell.yaml", "journal")
     text = defaults_yaml(JournalConfig, "journal")
     assert "  keep_ok_frames_every: 0  # keep the frame of every Nth OK cycle" in text
+
+
+def test_a_frames_folder_removed_by_hand_is_made_again(journal: Journal, state: Path) -> None:
+    import shutil
+
+    journal.record(cycle("NOK", 0))
+    shutil.rmtree(state / "frames")
+    assert journal.record(cycle("NOK", 1)) == 2
+    assert frame_dirs(state) == ["cycle-00000002"]
+    with pytest.raises(JournalError, match="cycle 1: its kept frame cannot be read"):
+        journal.get(1, with_frame=True)
