@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "edge.cli.models",
     "edge.cli.plc",
     "edge.cli.service",
+    "edge.cli.cycles",
 )
 
 EXIT_ERROR = 2
