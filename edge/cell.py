@@ -33,7 +33,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any, Protocol
 
@@ -53,7 +53,7 @@ from edge.errors import (
     StoreError,
 )
 from edge.frame import Frame
-from edge.model import PalletModel
+from edge.journal import CycleRecord, CycleVerdict, Journal
 from edge.plc.codes import fault_code, reason_code
 from edge.plc.handshake import (
     FaultResetRequest,
@@ -101,38 +101,12 @@ PEER_FAULTS: dict[FaultCode, str] = {
 COMPONENTS = ("camera", "rfid", "store", "plc", "journal", "cycle")
 
 
-class JournalLike(Protocol):
-    def record(self, cycle: CycleRecord) -> int: ...
-
-
 class MetricsLike(Protocol):
     def cycle_done(self, verdict: str, cycle_s: float) -> None: ...
 
     def detection_done(self, seconds: float, invalid_pixel_share: float) -> None: ...
 
     def error(self, component: str, fault: str) -> None: ...
-
-
-@dataclass(frozen=True)
-class CycleRecord:
-    """One served request, as the journal keeps it."""
-
-    started_utc: datetime
-    pallet_id: str | None
-    job_id: int | None
-    trigger: str
-    verdict: str  # OK | NOK | FAULT
-    code: int  # the PLC's reason_code
-    reasons: tuple[Reason, ...]
-    fault: str | None
-    message: str
-    detection: Detection | None
-    timings_ms: dict[str, float]
-    settings_version: str
-    frame: Frame | None
-    model: PalletModel | None
-    model_version: int | None
-    number: int | None = None  # given by the journal
 
 
 @dataclass
@@ -222,7 +196,7 @@ class Cell:
         open_reader: Callable[[], TagReader],
         store: ModelStore,
         link: PlcLink,
-        journal: JournalLike | None = None,
+        journal: Journal | None = None,
         metrics: MetricsLike | None = None,
         correct: Callable[[Frame], Frame] | None = None,
         printer: Callable[[str], None] | None = None,
@@ -244,6 +218,7 @@ class Cell:
         self.started = clock()
         self.cycles = 0
         self.last_cycle: CycleRecord | None = None
+        self.last_number: int | None = None  # its number in the journal
         self.pallet: PalletRecord | None = None  # the pallet in the cell, as last read
         self._latched: FaultCode | None = None
         self._next_probe = 0.0
@@ -336,7 +311,7 @@ class Cell:
             "pallet": self.pallet.pallet_id if self.pallet else None,
             "fault": self._latched.value if self._latched else None,
             "components": components,
-            "last_cycle": None if last is None else cycle_summary(last),
+            "last_cycle": None if last is None else cycle_summary(last, self.last_number),
         }
 
     # ------------------------------------------------------------------ a request
@@ -496,6 +471,7 @@ class Cell:
         fault: EdgeError | None,
     ) -> None:
         reasons: tuple[Reason, ...]
+        verdict: CycleVerdict
         if fault is not None:
             code = 272 if isinstance(fault, PlcValueError) else fault_code(fault.fault)
             verdict, reasons = "FAULT", ()
@@ -506,7 +482,8 @@ class Cell:
             self._count_error(component, fault.fault)
         else:
             assert detection is not None
-            verdict, reasons, message = detection.verdict.value, detection.reasons, ""
+            verdict = "OK" if detection.ok else "NOK"
+            reasons, message = detection.reasons, ""
             code = 1 if detection.ok else reason_code(detection.reasons[0].code)
             if not detection.ok:
                 logger.warning(
@@ -533,22 +510,23 @@ class Cell:
             model_version=record.version if record is not None else None,
         )
         self.cycles += 1
+        number: int | None = None
         if self.journal is not None:
             with self.progress.stage("journal", self._budget_io):
                 try:
-                    cycle = replace(cycle, number=self.journal.record(cycle))
+                    number = self.journal.record(cycle)
                     self.components["journal"].set("ok")
                 except EdgeError as err:
                     logger.error("cycle not journalled: %s", err)
                     self.components["journal"].errors += 1
                     self.components["journal"].set("down", str(err))
                     self._count_error("journal", err.fault)
-        self.last_cycle = cycle
+        self.last_cycle, self.last_number = cycle, number
         if self.metrics is not None:
             self.metrics.cycle_done(verdict, timings["total"] / 1000)
         self.components["cycle"].set("ok", f"last job {job_id}: {verdict}")
         if self.printer is not None:
-            self.printer(cycle_line(cycle))
+            self.printer(cycle_line(cycle, number))
 
     # ------------------------------------------------------------------ picks and peers
 
@@ -662,10 +640,10 @@ def _reason_text(reason: Reason) -> str:
     return text
 
 
-def cycle_summary(cycle: CycleRecord) -> dict[str, Any]:
+def cycle_summary(cycle: CycleRecord, number: int | None) -> dict[str, Any]:
     """A cycle in a few fields (health JSON, logs)."""
     return {
-        "number": cycle.number,
+        "number": number,
         "started_utc": cycle.started_utc.isoformat(timespec="milliseconds"),
         "job_id": cycle.job_id,
         "pallet_id": cycle.pallet_id,
@@ -678,10 +656,10 @@ def cycle_summary(cycle: CycleRecord) -> dict[str, Any]:
     }
 
 
-def cycle_line(cycle: CycleRecord) -> str:
+def cycle_line(cycle: CycleRecord, number: int | None) -> str:
     """One line per cycle for the demo's stdout."""
     when = cycle.started_utc.astimezone().strftime("%H:%M:%S")
-    head = f"#{cycle.number or '-'} {when} job {cycle.job_id} pallet {cycle.pallet_id or '?'}"
+    head = f"#{number or '-'} {when} job {cycle.job_id} pallet {cycle.pallet_id or '?'}"
     if cycle.detection is None:
         return f"{head} FAULT {cycle.code} {cycle.fault}: {cycle.message}"
     d = cycle.detection

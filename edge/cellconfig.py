@@ -26,6 +26,7 @@ from edge.camera.config import CameraConfig
 from edge.config import build, collect_errors, computed, describe, read_yaml, setting
 from edge.detection.params import DetectionParams
 from edge.errors import ConfigError
+from edge.journal import JournalConfig
 from edge.plc.config import PlcConfig
 from edge.rfid.config import RfidConfig
 from edge.store.config import StoreConfig
@@ -79,20 +80,6 @@ class HealthConfig:
 
 
 @dataclass(frozen=True)
-class JournalSettings:
-    """The cycle journal (SQLite) and the frames it keeps."""
-
-    path: str = setting("journal.sqlite3", doc="journal file (relative: in state_dir)")
-    frames_dir: str = setting("frames", doc="folder of kept frames (relative: in state_dir)")
-    keep_ok_frames_every: int = setting(
-        0, lo=0, hi=1000000, doc="also keep the frame of every Nth OK cycle (0: none)"
-    )
-    max_frames_mb: float = setting(
-        500.0, lo=1.0, hi=1000000.0, doc="disk budget of kept frames; the oldest go first"
-    )
-
-
-@dataclass(frozen=True)
 class LoggingConfig:
     level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = setting("INFO", doc="log level")
     target: Literal["auto", "journald", "stderr"] = setting(
@@ -131,7 +118,7 @@ class CellConfig:
     cycle: CycleConfig = setting(CycleConfig())
     service: ServiceConfig = setting(ServiceConfig())
     health: HealthConfig = setting(HealthConfig())
-    journal: JournalSettings = setting(JournalSettings())
+    journal: JournalConfig = setting(JournalConfig())
     logging: LoggingConfig = setting(LoggingConfig())
     demo: DemoConfig = setting(DemoConfig())
     source: str = computed("")  # the file it came from

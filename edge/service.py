@@ -29,6 +29,7 @@ from edge.camera import CameraEmulator, make_camera
 from edge.cell import Cell
 from edge.cellconfig import CellConfig
 from edge.errors import EdgeError
+from edge.journal import Journal
 from edge.notify import Notifier
 from edge.plc.link import RegisterLink, open_link
 from edge.rfid import open_reader
@@ -229,6 +230,8 @@ def run(config: CellConfig, printer: Callable[[str], None] | None = None) -> int
     if config.demo.enabled:
         config, world = start_demo(config, closers)
     store = open_store(config.store)
+    journal = Journal(config.journal, config.state_path)
+    closers.append(("journal", journal.close))
     link = open_link(config.plc)
     cell = Cell(
         config,
@@ -236,6 +239,7 @@ def run(config: CellConfig, printer: Callable[[str], None] | None = None) -> int
         open_reader=lambda: open_reader(config.rfid),
         store=store,
         link=link,
+        journal=journal,
         printer=printer if config.cycle.print_cycles else None,
     )
     service = Service(config, cell, link, notifier, closers)

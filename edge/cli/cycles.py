@@ -18,7 +18,14 @@ JOURNAL_FILE = "journal.sqlite"
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument(
+    where = common.add_mutually_exclusive_group()
+    where.add_argument(
+        "--config",
+        metavar="C",
+        type=Path,
+        help="the cell configuration whose journal to read (e.g. /etc/edge/cell.yaml)",
+    )
+    where.add_argument(
         "--journal",
         metavar="PATH",
         type=Path,
@@ -50,9 +57,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def journal_path_from_args(args: argparse.Namespace) -> Path:
     """The journal file a command reads: ``--journal``, else systemd's state directory,
-    else the appliance's default. (The one place to add ``--config`` resolution.)"""
+    else the appliance's default; ``--config`` takes it from a cell configuration."""
     if args.journal is not None:
         return Path(args.journal)
+    if getattr(args, "config", None) is not None:
+        from edge.cellconfig import load_cell_config
+
+        config = load_cell_config(args.config)
+        return config.in_state(config.journal.path)
     state = os.environ.get("STATE_DIRECTORY", "")
     if state:
         # systemd joins several StateDirectory= entries with ':'; the service's is the first

@@ -8,7 +8,6 @@ and a fake ``NOTIFY_SOCKET``. Faults are injected while pallets go through.
 
 from __future__ import annotations
 
-import sqlite3
 import time
 from itertools import pairwise
 from pathlib import Path
@@ -17,6 +16,7 @@ import pytest
 
 from edge.camera import Fault
 from edge.demo import PalletOutcome
+from edge.journal import Journal
 from edge.plc.codes import REASON_CODES
 from edge.result import ReasonCode
 from edge.rfid.emulator import Faults
@@ -108,8 +108,13 @@ def test_pallets_go_through_with_faults_and_a_stall(tmp_path: Path) -> None:
 
 
 def journal_rows(state: Path) -> list[tuple[int, str]]:
-    with sqlite3.connect(state / "journal.sqlite3") as db:
-        return [(int(j), str(v)) for j, v in db.execute("SELECT job_id, verdict FROM cycles")]
+    """(job id, verdict) of every journalled cycle, read as `edge cycles` reads it."""
+    journal = Journal.open_read_only(state / "journal.sqlite")
+    try:
+        entries = [journal.get(s.number) for s in journal.list(limit=100000)]
+    finally:
+        journal.close()
+    return [(int(e.record.job_id or 0), str(e.record.verdict)) for e in entries]
 
 
 @pytest.mark.parametrize("protocol", ["s7"])
