@@ -134,6 +134,11 @@ def detect(frame: Frame, model: PalletModel, params: DetectionParams = DEFAULT_P
             "upper_bound_mm": round(coarse.upper_bound_mm, 1),
         },
         "fine": {"iterations": fine_iterations},
+        # Camera → ground transform (ground = R @ camera + t, mm) for the cycle picture.
+        "ground": {
+            "rotation": np.round(cloud.rotation, 9).tolist(),
+            "translation_mm": np.round(cloud.camera, 3).tolist(),
+        },
         "unexplained": [
             {
                 "area_cm2": round(b.area_mm2 / 100, 1),
