@@ -25,6 +25,7 @@ COMMAND_MODULES = (
     "edge.cli.rfid",
     "edge.cli.models",
     "edge.cli.plc",
+    "edge.cli.health",
 )
 
 EXIT_ERROR = 2
