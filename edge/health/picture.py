@@ -128,20 +128,18 @@ def depth_rgb(frame: Frame, scale: int | None = None) -> NDArray[np.uint8]:
         lo, hi = np.percentile(z[valid], [1, 99])
         t = np.clip((z - lo) / max(hi - lo, 1e-6), 0.0, 1.0)
         grey = GREY_NEAR + t * (GREY_FAR - GREY_NEAR)
+    rows, cols = z.shape
     small = np.repeat(np.where(valid, grey, 0).round().astype(np.uint8)[..., None], 3, axis=2)
     big = np.repeat(np.repeat(small, s, axis=0), s, axis=1)
-    # Hatch: a checker of cells a quarter of a pixel wide (at least 1 px).
+    # Each invalid pixel becomes an s×s hatch tile: a checker of cells a quarter pixel wide.
+    blocks = big.reshape(rows, s, cols, s, 3).transpose(0, 2, 1, 3, 4)  # a view of big
     cell = max(1, s // 4)
-    yy, xx = np.indices(big.shape[:2])
+    yy, xx = np.indices((s, s))
     checker = ((yy // cell + xx // cell) % 2 == 0)[..., None]
-    up_valid = np.repeat(np.repeat(valid, s, axis=0), s, axis=1)
-    up_over = np.repeat(np.repeat(frame.z == OVEREXPOSED, s, axis=0), s, axis=1)
-    for mask, (on, off) in (
-        (~up_valid & up_over, OVEREXPOSED_RGB),
-        (~up_valid & ~up_over, UNDEREXPOSED_RGB),
-    ):
-        hatch = np.where(checker, np.array(on, np.uint8), np.array(off, np.uint8))
-        big = np.where(mask[..., None], hatch, big)
+    over = frame.z == OVEREXPOSED
+    for mask, (on, off) in ((~valid & over, OVEREXPOSED_RGB), (~valid & ~over, UNDEREXPOSED_RGB)):
+        if mask.any():
+            blocks[mask] = np.where(checker, np.array(on, np.uint8), np.array(off, np.uint8))
     return np.ascontiguousarray(big, dtype=np.uint8)
 
 
