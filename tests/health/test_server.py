@@ -245,3 +245,17 @@ def test_port_in_use_is_a_clear_error(server: HealthServer, cell: Cell) -> None:
     with pytest.raises(HealthServerError, match=rf"127\.0\.0\.1:{server.port}"):
         other.start()
     other.close()
+
+
+def test_ipv6_loopback(cell: Cell) -> None:
+    try:
+        with socket.socket(socket.AF_INET6) as s:
+            s.bind(("::1", 0))
+    except OSError:
+        pytest.skip("no IPv6 loopback on this machine")
+    srv = HealthServer(
+        "::1", 0, snapshot=cell.snapshot, metrics=Metrics(), last_cycle=cell.last_cycle
+    )
+    with srv:
+        assert srv.url == f"http://[::1]:{srv.port}"
+        assert get(srv, "/health")[0] == 200
