@@ -190,6 +190,16 @@ def _points(poly: FloatArray) -> str:
     return " ".join(f"{x:.1f},{y:.1f}" for x, y in poly)
 
 
+LABEL_CHAR_PX = 9.0  # about the width of one character of a label (15 px bold)
+
+
+def _inside(at: Iterable[float], text: str, w: int, h: int) -> tuple[float, float]:
+    """A centred label's anchor moved so that the whole label stays in the picture."""
+    x, y = (float(v) for v in at)
+    half = min(len(text) * LABEL_CHAR_PX / 2 + 4, w / 2)
+    return min(max(x, half), w - half), min(max(y, 12.0), h - 12.0)
+
+
 def _svg(
     drawn: Sequence[DrawnParcel], spots: Sequence[tuple[float, float, str]], w: int, h: int
 ) -> str:
@@ -225,7 +235,7 @@ def _svg(
                 )
         anchor = d.detected if d.detected is not None else d.nominal
         if anchor is not None:
-            cx, cy = anchor.mean(0)
+            cx, cy = _inside(anchor.mean(0), o.label, w, h)
             cls = "label wrong" if o.wrong else "label"
             labels.append(
                 f'<text class="{cls}" data-parcel="{pid}" x="{cx:.1f}" y="{cy:.1f}">'
@@ -233,8 +243,9 @@ def _svg(
             )
     for x, y, text in spots:
         parts.append(f'<circle class="object" cx="{x:.1f}" cy="{y:.1f}" r="14"/>')
+        lx, ly = _inside((x, y - 20), text, w, h)
         labels.append(
-            f'<text class="label wrong" x="{x:.1f}" y="{y - 20:.1f}">{html.escape(text)}</text>'
+            f'<text class="label wrong" x="{lx:.1f}" y="{ly:.1f}">{html.escape(text)}</text>'
         )
     parts.extend(labels)  # labels last: on top of every outline
     parts.append("</svg>")
@@ -406,7 +417,7 @@ def _table(detection: Detection) -> str:
         "<th>x mm</th><th>y mm</th><th>z mm</th><th>yaw °</th><th>dx mm</th><th>dy mm</th>"
         "<th>dyaw °</th><th>support</th><th>remark</th></tr></thead><tbody>"
     ]
-    for p in detection.parcels:
+    for p in sorted(detection.parcels, key=lambda p: not p.visible):  # what the camera sees first
         codes = named.get(p.id, [])
         cls = "wrong" if codes else ("hidden" if not p.visible else "")
         remark = ", ".join(codes) if codes else ("covered" if not p.visible else "")
@@ -414,13 +425,20 @@ def _table(detection: Detection) -> str:
             f'<tr class="{cls}" data-parcel="{html.escape(p.id, quote=True)}">'
             f"<td>{html.escape(p.id)}</td><td>{'yes' if p.visible else 'no'}</td>"
             f"<td>{'yes' if p.present else 'no'}</td>"
-            f"<td>{p.x_mm:.1f}</td><td>{p.y_mm:.1f}</td><td>{p.z_mm:.1f}</td>"
-            f"<td>{p.yaw_deg:.1f}</td><td>{p.dx_mm:.1f}</td><td>{p.dy_mm:.1f}</td>"
-            f"<td>{p.dyaw_deg:.1f}</td><td>{p.support:.2f}</td>"
+            + "".join(
+                f"<td>{_num(v, 1)}</td>"
+                for v in (p.x_mm, p.y_mm, p.z_mm, p.yaw_deg, p.dx_mm, p.dy_mm, p.dyaw_deg)
+            )
+            + f"<td>{_num(p.support, 2)}</td>"
             f'<td class="remark">{html.escape(remark)}</td></tr>'
         )
     rows.append("</tbody></table>")
     return "".join(rows)
+
+
+def _num(value: float, digits: int) -> str:
+    text = f"{value:.{digits}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0 else text  # no "-0.0"
 
 
 def no_cycle_page() -> str:

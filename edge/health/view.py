@@ -29,13 +29,13 @@ from edge.result import Detection, ReasonCode
 
 MIN_FIT_PIXELS = 10  # fewer valid pixels than this cannot pin down a pinhole model
 
-# Reason codes that name a parcel the picture marks as wrong.
-PARCEL_REASONS = (
-    ReasonCode.PARCEL_MISSING,
-    ReasonCode.PARCEL_UNSEEN,
-    ReasonCode.DISPLACEMENT_LIMIT,
-    ReasonCode.HEIGHT_MISMATCH,
-)
+# Reason codes that name a parcel the picture marks as wrong, and their word on the label.
+PARCEL_REASONS = {
+    ReasonCode.PARCEL_MISSING: "missing",
+    ReasonCode.PARCEL_UNSEEN: "unseen",
+    ReasonCode.DISPLACEMENT_LIMIT: "moved",
+    ReasonCode.HEIGHT_MISMATCH: "height",
+}
 
 
 @dataclass(frozen=True)
@@ -143,7 +143,7 @@ class ParcelOutline:
     def label(self) -> str:
         if not self.codes:
             return self.id
-        return f"{self.id} " + ", ".join(c.replace("PARCEL_", "").lower() for c in self.codes)
+        return f"{self.id} " + ", ".join(PARCEL_REASONS[ReasonCode(c)] for c in self.codes)
 
 
 def parcel_outlines(model: PalletModel, detection: Detection) -> list[ParcelOutline]:

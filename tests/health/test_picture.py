@@ -74,6 +74,16 @@ def test_missing_parcel_is_crossed_out_labelled_and_flagged_in_the_table() -> No
     assert all(cls == "label" for pid, (cls, _) in labels.items() if pid != target)
     rows = {a["data-parcel"]: a["class"] for a in page.with_class("tr", "wrong")}
     assert rows == {target: "wrong"}
+    # The table lists what the camera sees first, then the covered parcels.
+    order = [a["data-parcel"] for t, a in page.tags if t == "tr" and "data-parcel" in a]
+    visible = {p.id for p in det.parcels if p.visible}
+    assert set(order[: len(visible)]) == visible and len(order) == len(det.parcels)
+    # Every label is anchored far enough inside the picture to be read whole.
+    svg = page.with_class("svg", "overlay")[0]
+    w = float(svg["width"])
+    for a, text in page.texts:
+        half = len(text) * 9.0 / 2
+        assert half <= float(a["x"]) <= w - half, text
     html = cycle_page(cycle)
     assert '<span class="verdict NOK">NOK</span>' in html
     assert f"PARCEL_MISSING {target}: " in html
@@ -117,7 +127,7 @@ def test_displaced_parcel_is_drawn_where_found_with_the_move() -> None:
     ]
     assert [a["data-parcel"] for a in page.with_class("line", "move")] == [target]
     labels = {a.get("data-parcel"): text for a, text in page.texts}
-    assert labels[target] == f"{target} displacement_limit"
+    assert labels[target] == f"{target} moved"
 
 
 def test_unexplained_object_is_circled() -> None:
