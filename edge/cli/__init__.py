@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "edge.cli.plc",
     "edge.cli.service",
     "edge.cli.cycles",
+    "edge.cli.health",
 )
 
 EXIT_ERROR = 2
