@@ -35,9 +35,9 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from typing import Any, Protocol
+from typing import Any
 
-from edge.camera import Camera, acquire, check_exposure
+from edge.camera import Camera, acquire, check_exposure, invalid_share
 from edge.cellconfig import CellConfig
 from edge.detection import detect
 from edge.errors import (
@@ -53,6 +53,7 @@ from edge.errors import (
     StoreError,
 )
 from edge.frame import Frame
+from edge.health import Metrics
 from edge.journal import CycleRecord, CycleVerdict, Journal
 from edge.plc.codes import fault_code, reason_code
 from edge.plc.handshake import (
@@ -98,15 +99,7 @@ PEER_FAULTS: dict[FaultCode, str] = {
     FaultCode.STORE_UNAVAILABLE: "store",
 }
 
-COMPONENTS = ("camera", "rfid", "store", "plc", "journal", "cycle")
-
-
-class MetricsLike(Protocol):
-    def cycle_done(self, verdict: str, cycle_s: float) -> None: ...
-
-    def detection_done(self, seconds: float, invalid_pixel_share: float) -> None: ...
-
-    def error(self, component: str, fault: str) -> None: ...
+COMPONENTS = ("camera", "rfid", "store", "plc", "journal", "detection", "cycle")
 
 
 @dataclass
@@ -197,7 +190,7 @@ class Cell:
         store: ModelStore,
         link: PlcLink,
         journal: Journal | None = None,
-        metrics: MetricsLike | None = None,
+        metrics: Metrics | None = None,
         correct: Callable[[Frame], Frame] | None = None,
         printer: Callable[[str], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
@@ -232,6 +225,7 @@ class Cell:
             self.link.start()
         self.components["plc"].set("ok", "link started")
         self.components["cycle"].set("ok", "waiting for a request")
+        self.components["detection"].set("ok")
         if self.journal is not None:
             self.components["journal"].set("ok")
         self._probe(force=True)
@@ -346,9 +340,9 @@ class Cell:
             with timed("detect", 10.0):
                 used = self.correct(frame) if self.correct is not None else frame
                 detection = detect(used, record.current, self.config.detection)
+            self.components["detection"].set("ok")
             if self.metrics is not None:
-                share = float(detection.diagnostics.get("frame", {}).get("invalid_share", 0.0))
-                self.metrics.detection_done(timings["detect"] / 1000, share)
+                self.metrics.detection_done(timings["detect"] / 1000, invalid_share(frame))
             with timed("publish", self._budget_io):
                 self.link.publish(job_id, detection)
             self._remember(record, detection)
@@ -479,6 +473,8 @@ class Cell:
             logger.error("job %d: fault %d %s: %s", job_id, code, fault.fault.value, message)
             component = _component_of(fault.fault)
             self.components[component].errors += 1
+            if component == "detection":
+                self.components[component].set("degraded", str(fault))
             self._count_error(component, fault.fault)
         else:
             assert detection is not None
@@ -523,7 +519,8 @@ class Cell:
                     self._count_error("journal", err.fault)
         self.last_cycle, self.last_number = cycle, number
         if self.metrics is not None:
-            self.metrics.cycle_done(verdict, timings["total"] / 1000)
+            codes = [r.code.value for r in reasons] or ([fault.fault.value] if fault else [])
+            self.metrics.cycle_done(verdict, timings["total"] / 1000, codes)
         self.components["cycle"].set("ok", f"last job {job_id}: {verdict}")
         if self.printer is not None:
             self.printer(cycle_line(cycle, number))
@@ -620,7 +617,7 @@ def _component_of(fault: FaultCode) -> str:
         return "store"
     if name.startswith("PLC"):
         return "plc"
-    return "cycle"
+    return "detection"  # INTERNAL: most likely the fit; the log has the traceback
 
 
 def _fault_of(component: str) -> FaultCode:

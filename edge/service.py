@@ -29,6 +29,7 @@ from edge.camera import CameraEmulator, make_camera
 from edge.cell import Cell
 from edge.cellconfig import CellConfig
 from edge.errors import EdgeError
+from edge.health import HealthServer, LastCycle, Metrics, reason_lines
 from edge.journal import Journal
 from edge.notify import Notifier
 from edge.plc.link import RegisterLink, open_link
@@ -121,6 +122,26 @@ def _close_all(closers: list[tuple[str, Callable[[], Any]]]) -> None:
             close()
         except Exception:
             logger.exception("closing %s failed", name)
+
+
+def last_cycle(cell: Cell) -> LastCycle | None:
+    """The cell's last cycle as the health page draws it."""
+    cycle, number = cell.last_cycle, cell.last_number
+    if cycle is None:
+        return None
+    return LastCycle(
+        number=number or 0,
+        started_utc=cycle.started_utc,
+        pallet_id=cycle.pallet_id,
+        verdict=cycle.verdict,
+        code=cycle.code,
+        reasons=reason_lines(cycle.detection) if cycle.detection else (cycle.message,),
+        frame=cycle.frame,
+        model=cycle.model,
+        detection=cycle.detection,
+        fault=cycle.message or None,
+        cycle_s=cycle.timings_ms.get("total", 0.0) / 1000,
+    )
 
 
 def status_line(health: dict[str, Any]) -> str:
@@ -233,6 +254,7 @@ def run(config: CellConfig, printer: Callable[[str], None] | None = None) -> int
     journal = Journal(config.journal, config.state_path)
     closers.append(("journal", journal.close))
     link = open_link(config.plc)
+    metrics = Metrics()
     cell = Cell(
         config,
         camera=make_camera(config.camera),
@@ -240,12 +262,23 @@ def run(config: CellConfig, printer: Callable[[str], None] | None = None) -> int
         store=store,
         link=link,
         journal=journal,
+        metrics=metrics,
         printer=printer if config.cycle.print_cycles else None,
     )
     service = Service(config, cell, link, notifier, closers)
     signal.signal(signal.SIGTERM, service.on_signal)
     signal.signal(signal.SIGINT, service.on_signal)
     try:
+        if config.health.enabled:
+            health = HealthServer(
+                config.health.host,
+                config.health.port,
+                snapshot=cell.health,
+                metrics=metrics,
+                last_cycle=lambda: last_cycle(cell),
+            )
+            health.start()
+            closers.append(("health server", health.close))
         cell.start()
         if world is not None and config.demo.robot:
             service.first.append(("demo robot", start_demo_robot(config, link, world)))
