@@ -70,7 +70,9 @@ def test_a_gone_manager_is_a_warning_not_a_crash(tmp_path: Path) -> None:
 
 def test_through_systemd_python(listener: socket.socket, monkeypatch: pytest.MonkeyPatch) -> None:
     if notify._sd_daemon is None:
-        pytest.fail("systemd-python is not installed: .ci/run installs the systemd extra")
+        if os.environ.get("CI"):
+            pytest.fail("systemd-python is not installed (.ci/run installs the systemd extra)")
+        pytest.skip("systemd-python is not installed (pip install -e '.[systemd]')")
     monkeypatch.setenv("NOTIFY_SOCKET", listener.getsockname())
     monkeypatch.setenv("WATCHDOG_USEC", "2000000")
     monkeypatch.delenv("WATCHDOG_PID", raising=False)
