@@ -51,6 +51,10 @@ class ConfigError(EdgeError):
     fault = FaultCode.CONFIG
 
 
+class CalibrationError(ConfigError):
+    """A range calibration file or the frames to learn one from are unusable (names which)."""
+
+
 class ModelError(EdgeError):
     """A pallet model is malformed (names file, parcel and field)."""
 

@@ -21,6 +21,7 @@ from edge.errors import EdgeError
 # Sub-command modules, in the order ``edge --help`` lists them.
 COMMAND_MODULES = (
     "edge.cli.detection",
+    "edge.cli.calibration",
     "edge.cli.camera",
     "edge.cli.rfid",
     "edge.cli.models",

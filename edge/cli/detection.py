@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from edge.calibration import load_calibration
 from edge.config import build, read_yaml
 from edge.detection import DetectionParams, detect
 from edge.errors import ConfigError
@@ -26,6 +27,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="frame file (.npz); repeat for several frames of the same pallet",
     )
     p.add_argument("--config", type=Path, help="configuration file (its 'detection' section)")
+    p.add_argument(
+        "--calibration",
+        type=Path,
+        help="range calibration (from edge calibrate) applied to every frame before detection",
+    )
     p.add_argument("--json", action="store_true", help="one JSON result per line on stdout")
     p.set_defaults(func=cmd_detect)
 
@@ -48,6 +54,9 @@ def cmd_detect(args: argparse.Namespace) -> int:
     params = load_detection_params(args.config)
     model = load_model(args.model)
     frames = [load_frame(f) for f in args.frame]  # all read before any output
+    if args.calibration is not None:
+        calibration = load_calibration(args.calibration)
+        frames = [calibration.apply(f) for f in frames]
     for frame in frames:
         result = detect(frame, model, params)
         if args.json:
