@@ -84,9 +84,8 @@ def run_cases(cases: list[Case], detector: Callable[[SimulatedScene], Detection]
             yield case, scene, detector(scene)
 
 
-def accuracy(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: int) -> None:
-    print("\n## Accuracy (Fig. 14): the displaced parcel of the top layer")
-    print(f"paper: xy {PAPER['xy']}, rotations {PAPER['rotation']}, z {PAPER['z']}\n")
+def accuracy_perturbations() -> list[tuple[str, dict[str, Any]]]:
+    """Fig. 14's displacements of one top-layer parcel: (label, SceneSpec fields)."""
     perturbations: list[tuple[str, dict[str, Any]]] = []
     for d in (50, 100, 150):
         perturbations.append(
@@ -98,6 +97,18 @@ def accuracy(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: 
         )
     for a in (5, 15, 30):
         perturbations.append((f"rotate {a}°", {"scenario": "rotate", "rotate_deg": a}))
+    return perturbations
+
+
+def accuracy_spec(layers: int, kw: dict[str, Any]) -> SceneSpec:
+    """The scene of one accuracy cell: an interlocked load of rows, one parcel displaced."""
+    return SceneSpec(layers=layers, pattern="rows", interlocked=True, **kw)
+
+
+def accuracy(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: int) -> None:
+    print("\n## Accuracy (Fig. 14): the displaced parcel of the top layer")
+    print(f"paper: xy {PAPER['xy']}, rotations {PAPER['rotation']}, z {PAPER['z']}\n")
+    perturbations = accuracy_perturbations()
     print(
         "| layers | displacement | runs | found | OK | xy mean | xy p95 | yaw mean | yaw p95 | "
         "yaw ≤ 2° | yaw ≤ 5° | z mean | z max |"
@@ -107,7 +118,7 @@ def accuracy(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: 
     k = 0
     for layers in (1, 2, 3):
         for label, kw in perturbations:
-            spec = SceneSpec(layers=layers, pattern="rows", interlocked=True, **kw)
+            spec = accuracy_spec(layers, kw)
             seeds = range(seed0 + k * runs, seed0 + (k + 1) * runs)
             k += 1
             errs, ok, found = [], 0, 0
