@@ -156,10 +156,11 @@ def run(
     calibration: RangeCalibration,
     params: DetectionParams | None = None,
     progress: Callable[[str], None] = lambda _: None,
-    builder: Callable[[SceneSpec, int], SimulatedScene] = build,
+    builder: Callable[[SceneSpec, int], SimulatedScene] | None = None,
 ) -> dict[str, Tally]:
     """Run every method on every scene of ``plan``; each scene is built once."""
     params = params or DetectionParams()
+    builder = builder or build
     found_detectors = detectors(params)
     chosen = {m: found_detectors[m] for m in methods}
     tallies = {m: Tally() for m in methods}

@@ -98,3 +98,18 @@ def test_the_quick_plan_reuses_paper_evals_seeds() -> None:
 def test_unknown_methods_are_refused() -> None:
     with pytest.raises(SystemExit):
         compare.main(["--methods", "ours,magic"])
+
+
+def test_without_open3d_the_bench_says_so_and_runs_the_others(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(open3d_peer, "o3d", None)
+    small = compare.Plan(PLAN.accuracy, PLAN.verdicts[1:], [])
+    monkeypatch.setattr(compare, "make_plan", lambda *a, **k: small)
+    monkeypatch.setattr(compare, "learn_calibration", lambda seed: calibration())
+    monkeypatch.setattr(compare, "build", scene)
+    assert compare.main(["--methods", "ours,open3d", "--runs", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "open3d: NOT INSTALLED" in out
+    assert "| figure | ours | target (issue 3) |" in out
+    assert "command: python bench/compare.py --methods ours,open3d --runs 1" in out
