@@ -87,6 +87,7 @@ class Tally:
     ok_clean: dict[str, list[bool]] = field(default_factory=dict)  # clean case -> OK per run
     ok_faulty: dict[str, list[bool]] = field(default_factory=dict)  # faulty case -> OK per run
     ms: dict[str, list[float]] = field(default_factory=dict)  # resolution -> detection times
+    cpu_ms: dict[str, list[float]] = field(default_factory=dict)  # the same in CPU time
     xy_res: dict[str, list[float]] = field(default_factory=dict)  # resolution -> xy errors
 
 
@@ -144,10 +145,11 @@ def learn_calibration(seed0: int) -> RangeCalibration:
     return fit_calibration(frames, CALIBRATION_MM)
 
 
-def timed(detector: Detector, frame: Frame, model: PalletModel) -> tuple[Detection, float]:
-    start = time.perf_counter()
+def timed(detector: Detector, frame: Frame, model: PalletModel) -> tuple[Detection, float, float]:
+    """The detection, its wall-clock and its CPU time (all threads of the process), ms."""
+    wall, cpu = time.perf_counter(), time.process_time()
     result = detector(frame, model)
-    return result, (time.perf_counter() - start) * 1000.0
+    return result, (time.perf_counter() - wall) * 1000.0, (time.process_time() - cpu) * 1000.0
 
 
 def run(
@@ -171,8 +173,9 @@ def run(
         for name, detector in chosen.items():
             if not warmed:
                 detector(scene.frame, scene.model)  # first call: imports, caches
-            result, ms = timed(detector, scene.frame, scene.model)
+            result, ms, cpu_ms = timed(detector, scene.frame, scene.model)
             tallies[name].ms.setdefault(resolution, []).append(ms)
+            tallies[name].cpu_ms.setdefault(resolution, []).append(cpu_ms)
             yield name, result
         warmed = True
 
@@ -276,6 +279,10 @@ def report(tallies: dict[str, Tally], out: Callable[[str], None] = print) -> Non
             f"detection ms at {res}, min / median / worst",
             [_times(_ms(x, res)) for x in t],
             "≤ 5 / ≤ 20 at 64x50" if res == "64x50" else "",
+        )
+        row(
+            f"CPU ms at {res}, median (process time, less hurt by a busy machine)",
+            [f"{statistics.median(x.cpu_ms[res]):.1f}" if x.cpu_ms.get(res) else "–" for x in t],
         )
         if res == "64x50":
             row(

@@ -61,7 +61,7 @@ def available() -> bool:
 
 @dataclass(frozen=True)
 class _Faces:
-    """Visible top faces of the model at a planar pose (ground frame, mm)."""
+    """The model's visible top faces: samples in the pallet frame, heights above the floor."""
 
     index: NDArray[np.intp]  # parcel index in the model
     samples: list[FloatArray]  # per face (M, 2) sample points in the pallet frame
@@ -85,7 +85,7 @@ def detect_open3d(
     pallet_center = np.array([model.pallet.length_mm, model.pallet.width_mm]) / 2
     nominal = np.array([*params.placement.center_mm, np.radians(params.placement.yaw_deg)])
     if floor is None:
-        return _result(model, nominal, nominal, pallet_center, {}, [_bad("no floor plane")], start)
+        return _result(model, nominal, pallet_center, {}, [_bad("no floor plane")], start)
     rotation, origin = floor
     ground = (cam - origin) @ rotation.T
     camera = -(origin @ rotation.T)
@@ -95,7 +95,7 @@ def detect_open3d(
     above = np.asarray(cloud.points)
     if len(above) < 10:
         reason = Reason(ReasonCode.PARCEL_MISSING, detail="nothing above the floor")
-        return _result(model, nominal, nominal, pallet_center, {}, [reason], start)
+        return _result(model, nominal, pallet_center, {}, [reason], start)
 
     faces = _faces(model)
     load_points = np.vstack(
@@ -105,13 +105,18 @@ def detect_open3d(
         ]
     )
     start_pose = _centroid_start(load_points, above, nominal, pallet_center, params)
-    load_pose = _planar_icp(
-        _to_ground(load_points, start_pose, pallet_center),
-        cloud,
-        LOAD_ICP,
-        start_pose,
-        pallet_center,
+    near_a_face = np.flatnonzero(
+        (np.abs(above[:, 2, None] - np.unique(faces.tops)[None]) <= HEIGHT_BAND_MM).any(axis=1)
     )
+    load_pose = start_pose
+    if len(near_a_face) >= 10:  # else nothing at the faces' heights: every face is missing
+        load_pose = _planar_icp(
+            _to_ground(load_points, start_pose, pallet_center),
+            cloud.select_by_index(near_a_face),
+            LOAD_ICP,
+            start_pose,
+            pallet_center,
+        )
 
     fitted: dict[int, tuple[FloatArray, float, float, float]] = {}  # i -> centre, yaw, z, fitness
     for k, i in enumerate(faces.index):
@@ -129,9 +134,7 @@ def detect_open3d(
             coarse = _place(model, int(i), load_pose, pallet_center)
             fitted[int(i)] = (coarse, float(model.yaws[i] + load_pose[2]), top, 0.0)
             continue
-        pose = _planar_icp(
-            _to_ground(face, load_pose, pallet_center), target, PARCEL_ICP, load_pose, pallet_center
-        )
+        pose = _flat_icp(_to_ground(face, load_pose, pallet_center), band, PARCEL_ICP, load_pose)
         placed = _to_ground(face, pose, pallet_center)
         spacing = (camera_height - top) * pixel_angle
         fitness = o3d.pipelines.registration.evaluate_registration(
@@ -151,7 +154,7 @@ def detect_open3d(
     reasons += _unexplained(
         model, params, above, fitted, load_pose, pallet_center, pixel_angle, camera
     )
-    return _result(model, nominal, load_pose, pallet_center, fitted, reasons, start)
+    return _result(model, load_pose, pallet_center, fitted, reasons, start)
 
 
 # --------------------------------------------------------------------------- steps
@@ -274,6 +277,39 @@ def _planar_icp(
             pose[:2] = rot @ pose[:2] + shift
             pose[2] += yaw
     return pose
+
+
+def _flat_icp(
+    source: FloatArray,
+    target: FloatArray,
+    schedule: tuple[tuple[float, int], ...],
+    pose: FloatArray,
+) -> FloatArray:
+    """ICP of one face's samples to the points of its height, flattened onto the floor.
+
+    With every point at z = 0, Open3D's point-to-point step (Umeyama) can only
+    turn about z and shift in x, y: the x, y, yaw constraint holds exactly and
+    ICP runs its own loop.
+    """
+    reg = o3d.pipelines.registration
+    flat_src = o3d.geometry.PointCloud(
+        o3d.utility.Vector3dVector(np.column_stack([source[:, :2], np.zeros(len(source))]))
+    )
+    flat_tgt = o3d.geometry.PointCloud(
+        o3d.utility.Vector3dVector(np.column_stack([target[:, :2], np.zeros(len(target))]))
+    )
+    step = np.eye(4)
+    for distance, iterations in schedule:
+        step = reg.registration_icp(
+            flat_src,
+            flat_tgt,
+            distance,
+            step,
+            reg.TransformationEstimationPointToPoint(),
+            reg.ICPConvergenceCriteria(max_iteration=iterations),
+        ).transformation
+    yaw = float(np.arctan2(step[1, 0], step[0, 0]))
+    return np.array([*(rotation_2d(yaw) @ pose[:2] + step[:2, 3]), pose[2] + yaw])
 
 
 def _planar_fit(a: FloatArray, b: FloatArray) -> tuple[float, FloatArray]:
@@ -444,7 +480,6 @@ def _bad(detail: str) -> Reason:
 
 def _result(
     model: PalletModel,
-    nominal: FloatArray,
     load_pose: FloatArray,
     pallet_center: FloatArray,
     fitted: dict[int, tuple[FloatArray, float, float, float]],
