@@ -254,6 +254,8 @@ def fit_calibration(
         raise CalibrationError("no calibration frames given")
     if not 0 <= harmonics <= 8:
         raise CalibrationError(f"harmonics must be in [0, 8], got {harmonics}")
+    if not (math.isfinite(margin_mm) and margin_mm >= 0):
+        raise CalibrationError(f"margin must be zero or more, got {margin_mm} mm")
     if not (math.isfinite(modulation_hz) and modulation_hz > 0):
         raise CalibrationError(f"modulation frequency must be positive, got {modulation_hz}")
     targets = [_target(f, d) for f, d in zip(frames, distances_mm, strict=True)]

@@ -246,3 +246,13 @@ def test_calibration_never_imports_the_simulator() -> None:
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
             assert not any(n.startswith("edge.sim") for n in names), path
+
+
+def test_a_single_frame_corrects_ranges_near_its_own() -> None:
+    # The simplest field calibration: one frame of the floor (here at 2.4 m, where the
+    # simulator's offset and wiggling add up to 6 mm).
+    cal = fit_calibration([target(2400.0, 110)[0]], [2400.0])
+    frame, normal = target(2400.0, 410, 1.0)
+    assert abs(np.median(range_errors(frame, normal, 2400.0))) > 4.0
+    assert abs(np.median(range_errors(cal.apply(frame), normal, 2400.0))) < 1.0
+    assert cal.range_mm[0] > 2300.0 and cal.range_mm[1] < 2800.0  # only the ranges it saw
