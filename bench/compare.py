@@ -354,6 +354,10 @@ def main(argv: list[str] | None = None) -> int:
     if "open3d" in methods and not open3d_peer.available():
         print("open3d: NOT INSTALLED (pip install -e '.[bench]'); its column is left out")
         methods.remove("open3d")
+    if edge.detection.detect is edge.detection.pipeline.detect and {"ours", "paper"} <= set(
+        methods
+    ):
+        print("note: in this build 'ours' and 'paper' are the same function (the paper's)")
     plan = make_plan(runs, args.seed_base, args.quick, args.high_res_runs)
     seeds = [
         s
