@@ -25,6 +25,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from edge.calibration import load_calibration
 from edge.camera import CameraEmulator, make_camera
 from edge.cell import Cell
 from edge.cellconfig import CellConfig
@@ -255,6 +256,11 @@ def run(config: CellConfig, printer: Callable[[str], None] | None = None) -> int
     closers.append(("journal", journal.close))
     link = open_link(config.plc)
     metrics = Metrics()
+    calibration = (
+        load_calibration(config.in_state(config.range_calibration))
+        if config.range_calibration
+        else None
+    )
     cell = Cell(
         config,
         camera=make_camera(config.camera),
@@ -263,6 +269,7 @@ def run(config: CellConfig, printer: Callable[[str], None] | None = None) -> int
         link=link,
         journal=journal,
         metrics=metrics,
+        correct=calibration.apply if calibration is not None else None,
         printer=printer if config.cycle.print_cycles else None,
     )
     service = Service(config, cell, link, notifier, closers)
