@@ -13,8 +13,11 @@ from typing import Literal
 
 from edge.config import setting
 
-# The default maps ship next to the package in a source checkout.
-MAPS_DIR = Path(__file__).resolve().parents[2] / "plc_maps"
+# The default maps: next to the package in a source checkout, else where
+# deploy/install.sh puts them for a (non-editable) installed appliance.
+_SOURCE_MAPS = Path(__file__).resolve().parents[2] / "plc_maps"
+INSTALLED_MAPS = Path("/opt/edge/plc_maps")
+MAPS_DIR = _SOURCE_MAPS if _SOURCE_MAPS.is_dir() else INSTALLED_MAPS
 
 
 @dataclass(frozen=True)
