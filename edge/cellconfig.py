@@ -112,7 +112,7 @@ class CellConfig:
         "", doc="range calibration file made by `edge calibrate` (empty: none)"
     )
     rfid: RfidConfig = setting(RfidConfig())
-    store: StoreConfig = setting(StoreConfig())
+    store: StoreConfig = setting(StoreConfig(path="models.sqlite3"))  # in state_dir
     plc: PlcConfig = setting(PlcConfig())
     detection: DetectionParams = setting(DetectionParams())
     cycle: CycleConfig = setting(CycleConfig())
