@@ -8,7 +8,10 @@ and a fake ``NOTIFY_SOCKET``. Faults are injected while pallets go through.
 
 from __future__ import annotations
 
+import json
 import time
+import urllib.error
+import urllib.request
 from itertools import pairwise
 from pathlib import Path
 
@@ -21,9 +24,22 @@ from edge.plc.codes import REASON_CODES
 from edge.result import ReasonCode
 from edge.rfid.emulator import Faults
 
-from .rig import MODBUS_PORT, HeartbeatSampler, Rig, longest_gap
+from .rig import HEALTH_PORT, MODBUS_PORT, HeartbeatSampler, Rig, longest_gap
 
 MISSING = REASON_CODES[ReasonCode.PARCEL_MISSING]
+
+
+def health() -> tuple[int, dict]:  # type: ignore[type-arg]
+    """GET /health of the service (the port configs/demo.yaml fixes)."""
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{HEALTH_PORT}/health", timeout=2) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as err:
+        return err.code, json.loads(err.read())
+
+
+def plc_state() -> str:
+    return str(health()[1]["components"]["plc"]["state"])
 
 
 def assert_pallet_ended_right(p: PalletOutcome) -> None:
@@ -56,10 +72,10 @@ def test_pallets_go_through_with_faults_and_a_stall(tmp_path: Path) -> None:
             rig.wait_until(lambda: len(rig.world.history) >= 3, 30, "the third pallet")
             robot.go_offline(2.5)
             sampler.go_offline(2.5)
-            rig.wait_until(
-                lambda: "PLC" in rig.log() and "lost" in rig.log().lower(), 10, "PLC lost"
-            )
-            rig.wait_until(lambda: not robot._offline.is_set(), 10, "the robot back online")
+            rig.wait_until(lambda: plc_state() == "down", 10, "the PLC seen as lost")
+            status, body = health()
+            assert status == 503 and not body["healthy"], body  # the health endpoint says so
+            rig.wait_until(lambda: health()[0] == 200, 15, "healthy again with the PLC back")
             # A camera that stops answering mid-frame: the acquire stage overruns its budget.
             jobs = len(robot.jobs)
             rig.wait_until(lambda: len(robot.jobs) > jobs, 30, "a request after the PLC came back")
