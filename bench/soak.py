@@ -59,6 +59,8 @@ def main() -> int:
             text=True,
         )
         cycles: list[tuple[float, str, int]] = []  # (time, verdict, ms)
+        pallets: list[str] = []  # in order of arrival
+        nok_pallets: set[str] = set()
 
         def read() -> None:
             assert proc.stdout is not None
@@ -66,6 +68,10 @@ def main() -> int:
                 m = CYCLE_LINE.match(line.strip())
                 if m:
                     cycles.append((time.monotonic(), m.group(3), int(m.group(4))))
+                    if m.group(2) not in pallets:
+                        pallets.append(m.group(2))
+                    if m.group(3) == "NOK":
+                        nok_pallets.add(m.group(2))
 
         reader = threading.Thread(target=read, daemon=True)
         reader.start()
@@ -94,8 +100,14 @@ def main() -> int:
         change = f"{100 * (b - a) / a:+.1f} %" if a else "n/a"
         return f"| {name} | {a:.1f} {unit} | {b:.1f} {unit} | {change} |"
 
+    plan = config["demo"]["pallets"]
+    faulty = {p for i, p in enumerate(pallets) if plan[i % len(plan)] == "missing"}
     print(
-        f"\n{len(cycles)} cycles in {args.seconds:g} s: {verdicts}; SIGTERM exit {code} "
+        f"\n{len(pallets)} pallets; NOK on the {len(faulty)} with a missing parcel: "
+        f"{len(nok_pallets & faulty)}; NOK on the others: {len(nok_pallets - faulty)}"
+    )
+    print(
+        f"{len(cycles)} cycles in {args.seconds:g} s: {verdicts}; SIGTERM exit {code} "
         f"after {stop_s:.1f} s\n"
     )
     print("| measure | first third | last third | change |")
