@@ -337,7 +337,7 @@ class Cell:
                 record = self._pallet(pallet_id)
             with timed("acquire", cycle.acquire_budget_s):
                 frame = self._acquire()
-            with timed("detect", 10.0):
+            with timed("detect", cycle.detect_budget_s):
                 used = self.correct(frame) if self.correct is not None else frame
                 detection = detect(used, record.current, self.config.detection)
             self.components["detection"].set("ok")

@@ -46,6 +46,9 @@ class CycleConfig:
     acquire_budget_s: float = setting(
         10.0, lo=0.1, hi=120.0, doc="longest time spent acquiring one request's frame"
     )
+    detect_budget_s: float = setting(
+        5.0, lo=0.1, hi=120.0, doc="a detection running longer than this is a stall"
+    )
     probe_interval_s: float = setting(
         5.0, lo=0.1, hi=600.0, doc="how often a peer that is down is tried again"
     )
