@@ -10,13 +10,16 @@ from pathlib import Path
 
 import pytest
 
+from edge.cellconfig import load_cell_config
+
 REPO = Path(__file__).resolve().parents[2]
 UNIT = REPO / "deploy" / "edge.service"
 INSTALL = REPO / "deploy" / "install.sh"
 UDEV = REPO / "deploy" / "99-edge-rfid.rules"
-# The service's defaults the unit's timeouts must fit (service.grace_s, cycle.stall_s).
-GRACE_S = 8.0
-STALL_S = 3.0
+# The timings of the shipped cell configuration the unit's timeouts must fit.
+CELL = load_cell_config(REPO / "configs" / "cell.yaml")
+GRACE_S = CELL.service.grace_s
+STALL_S = max(CELL.cycle.stall_s, CELL.cycle.acquire_budget_s, CELL.cycle.detect_budget_s)
 
 
 def unit_entries(text: str) -> list[tuple[str, str, str]]:
