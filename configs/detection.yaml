@@ -2,6 +2,7 @@
 # Copy the keys you change into the cell's configuration; `edge detect --config`
 # reads the `detection:` section. Symbols (tau, rho, phi_c, ...) are the paper's.
 detection:
+  method: edge  # edge: sub-pixel fit of the face edges; paper: the paper's algorithm as published (edge | paper)
   preprocess:
     min_valid_fraction: 0.25  # below this share of valid pixels the frame is BAD_FRAME ([0.0, 1.0])
     fill_passes: 2  # passes that close small holes of invalid pixels inside a face (0: off) ([0, 10])
@@ -55,3 +56,21 @@ detection:
     max_shift_mm: 200.0  # DISPLACEMENT_LIMIT beyond this ([0.0, 2000.0])
     max_yaw_deg: 45.0  # DISPLACEMENT_LIMIT beyond this ([0.0, 90.0])
     height_tolerance_mm: 30.0  # HEIGHT_MISMATCH when a top face is further off than this ([0.0, 500.0])
+  refine:
+    spike_mm: 60.0  # a pixel nearer or farther than all its neighbours by this is an outlier ([1.0, 2000.0])
+    flying_step_mm: 40.0  # a pixel between a nearer and a farther neighbour (by this) is flying ([1.0, 2000.0])
+    face_tolerance_mm: 20.0  # a pixel within this of a face's level sees only that face ([1.0, 200.0])
+    above_tolerance_mm: 40.0  # a pixel seeing this far above a level tells nothing about it ([1.0, 500.0])
+    min_contrast_mm: 60.0  # least depth step behind a face edge to read coverage from range ([1.0, 1000.0])
+    modulation_hz: 20400000.0  # PMD modulation frequency; mixed phasors are unmixed with it (0: linear) ([0.0, 1000000000.0])
+    ransac_iterations: 48  # floor-plane hypotheses ([8, 10000])
+    ransac_points: 800  # floor hypotheses are scored on at most this many points ([50, 100000])
+    coarse_iterations: 2  # Gauss-Newton steps of the whole load after the moment match ([0, 50])
+    fine_iterations: 4  # Gauss-Newton steps of the single parcels ([0, 50])
+    blur_mm: 25.0  # the first steps see edges blurred by this (wider capture range) ([0.0, 500.0])
+    robust_scale: 0.25  # coverage residual where the Cauchy loss starts to discount a pixel ([0.01, 10.0])
+    reach_mm: 200.0  # face pixels this far outside a face may still be its own ([0.0, 2000.0])
+    prior_mm: 30.0  # a face's pull towards its start pose, as a standard deviation ([0.1, 1000000.0])
+    prior_deg: 60.0  # the same for its turn ([0.01, 1000000.0])
+    max_step_mm: 30.0  # largest move of one fit step ([0.1, 500.0])
+    max_step_deg: 4.0  # largest turn of one fit step ([0.01, 90.0])

@@ -9,6 +9,7 @@ are all configurable under the ``detection:`` key of the configuration.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from edge.config import setting
 
@@ -183,10 +184,80 @@ class LimitParams:
 
 
 @dataclass(frozen=True)
+class RefineParams:
+    """The sub-pixel pipeline (``method: edge``): flying pixels, face fractions, the fit."""
+
+    spike_mm: float = setting(
+        60.0,
+        lo=1.0,
+        hi=2000.0,
+        doc="a pixel nearer or farther than all its neighbours by this is an outlier",
+    )
+    flying_step_mm: float = setting(
+        40.0,
+        lo=1.0,
+        hi=2000.0,
+        doc="a pixel between a nearer and a farther neighbour (by this) is flying",
+    )
+    face_tolerance_mm: float = setting(
+        20.0, lo=1.0, hi=200.0, doc="a pixel within this of a face's level sees only that face"
+    )
+    above_tolerance_mm: float = setting(
+        40.0, lo=1.0, hi=500.0, doc="a pixel seeing this far above a level tells nothing about it"
+    )
+    min_contrast_mm: float = setting(
+        60.0,
+        lo=1.0,
+        hi=1000.0,
+        doc="least depth step behind a face edge to read coverage from range",
+    )
+    modulation_hz: float = setting(
+        20.4e6,
+        lo=0.0,
+        hi=1e9,
+        doc="PMD modulation frequency; mixed phasors are unmixed with it (0: linear)",
+    )
+    ransac_iterations: int = setting(48, lo=8, hi=10000, doc="floor-plane hypotheses")
+    ransac_points: int = setting(
+        800, lo=50, hi=100000, doc="floor hypotheses are scored on at most this many points"
+    )
+    coarse_iterations: int = setting(
+        3, lo=0, hi=50, doc="Gauss-Newton steps of the whole load after the moment match"
+    )
+    fine_iterations: int = setting(6, lo=0, hi=50, doc="Gauss-Newton steps of the single parcels")
+    blur_mm: float = setting(
+        25.0,
+        lo=0.0,
+        hi=500.0,
+        doc="the first steps see edges blurred by this (wider capture range)",
+    )
+    robust_scale: float = setting(
+        0.25,
+        lo=0.01,
+        hi=10.0,
+        doc="coverage residual where the Cauchy loss starts to discount a pixel",
+    )
+    reach_mm: float = setting(
+        200.0, lo=0.0, hi=2000.0, doc="face pixels this far outside a face may still be its own"
+    )
+    prior_mm: float = setting(
+        30.0, lo=0.1, hi=1e6, doc="a face's pull towards its start pose, as a standard deviation"
+    )
+    prior_deg: float = setting(60.0, lo=0.01, hi=1e6, doc="the same for its turn")
+    max_step_mm: float = setting(30.0, lo=0.1, hi=500.0, doc="largest move of one fit step")
+    max_step_deg: float = setting(4.0, lo=0.01, hi=90.0, doc="largest turn of one fit step")
+
+
+@dataclass(frozen=True)
 class DetectionParams:
+    method: Literal["edge", "paper"] = setting(
+        "edge",
+        doc="edge: sub-pixel fit of the face edges; paper: the paper's algorithm as published",
+    )
     preprocess: PreprocessParams = setting(PreprocessParams())
     placement: PlacementParams = setting(PlacementParams())
     coarse: CoarseParams = setting(CoarseParams())
     fine: FineParams = setting(FineParams())
     verify: VerifyParams = setting(VerifyParams())
     limits: LimitParams = setting(LimitParams())
+    refine: RefineParams = setting(RefineParams())

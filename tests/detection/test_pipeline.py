@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edge.detection import DetectionParams, detect
+from edge.detection import DetectionParams
+from edge.detection.pipeline import detect
 from edge.frame import make_frame
 from edge.model import PalletModel, Parcel
 from edge.result import ReasonCode, Verdict

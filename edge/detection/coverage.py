@@ -1,0 +1,121 @@
+"""How much of a pixel a top face covers: measured from depth, predicted from a pose.
+
+A PMD pixel integrates its footprint: where it sees a face edge and the
+surface behind it, the returns of both mix as phasors and the reported
+distance lies in between. With the amplitudes ``A_near``, ``A_far`` of the
+two surfaces (from neighbours that see only one of them) and the phases
+``0`` (face) and ``Δ`` (background) relative to the face, a share ``f`` of
+the footprint on the face gives the phase ``ψ`` with
+
+    f · A_near · sin ψ = (1 - f) · A_far · sin(Δ - ψ)
+
+so the distance tells ``f`` (:func:`face_fraction`). For small phase steps
+this is the amplitude-weighted mixing of distances.
+
+The prediction (:func:`rect_coverage`) is the area of the pixel's footprint
+parallelogram inside a face rectangle, taken as the product of the covered
+shares along the face's two axes; along each axis the footprint's extent is
+the sum of two uniform widths (its sides' projections), whose distribution is
+a trapezoid. Exact for a footprint aligned with the face, close otherwise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from edge.detection.params import RefineParams
+from edge.detection.scan import Scan
+from edge.geometry import FloatArray
+
+SPEED_OF_LIGHT_MM_S = 299_792_458_000.0
+
+
+def face_fraction(
+    scan: Scan,
+    pixels: NDArray[np.intp],
+    level: FloatArray,
+    params: RefineParams,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Measured share of each pixel's footprint on a face at height ``level`` (one per pixel).
+
+    Returns
+    -------
+    fraction : (K,) in [0, 1]
+    usable : (K,) the pixel tells something about that level: it has a point, and
+        neither it nor a neighbour sees something higher than the level (then the
+        face may be hidden, or the pixel mixes with a higher surface)
+    """
+    z = scan.height[pixels]
+    high = scan.high[pixels]
+    top = level + params.above_tolerance_mm
+    with np.errstate(invalid="ignore"):
+        usable = scan.usable[pixels] & ~(z > top) & ~(high > top)
+        on_face = z >= level - params.face_tolerance_mm
+    background = np.fmin(scan.low[pixels], z)
+    background = np.where(np.isnan(background), level, background)
+    _, r_face = scan.plane_hits(pixels, level)
+    _, r_back = scan.plane_hits(pixels, np.minimum(background, level))
+    r = scan.range_mm[pixels]
+    a_far = scan.amp_low[pixels]
+    with np.errstate(invalid="ignore"):
+        high_on_face = np.abs(high - level) <= params.face_tolerance_mm
+    a_near = np.where(high_on_face, scan.amp_high[pixels], a_far)
+    contrast = r_back - r_face
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if params.modulation_hz > 0:
+            k = 4 * np.pi * params.modulation_hz / SPEED_OF_LIGHT_MM_S  # phase per mm of range
+            psi = np.clip((r - r_face) * k, 0.0, contrast * k)
+            near_part = a_near * np.sin(psi)
+            far_part = a_far * np.sin(contrast * k - psi)
+        else:
+            near_part = a_near * np.clip(r - r_face, 0.0, None)
+            far_part = a_far * np.clip(r_back - r, 0.0, None)
+        mixed = far_part / (near_part + far_part)
+    mixed = np.clip(np.nan_to_num(mixed, nan=0.0), 0.0, 1.0)
+    fraction = np.where(on_face | (contrast < params.min_contrast_mm), on_face.astype(float), mixed)
+    return np.where(usable, fraction, 0.0), usable
+
+
+def _trapezoid(x: FloatArray, a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """CDF and density at ``x`` of the sum of two centred uniforms of widths ``a >= b > 0``."""
+    p, q = (a + b) / 2, (a - b) / 2
+    xc = np.clip(x, -p, p)
+    r1, r2, r3 = xc + p, np.maximum(xc + q, 0.0), np.maximum(xc - q, 0.0)
+    # x - p <= 0 after clipping, so its ramp vanishes.
+    cdf = (r1 * r1 - r2 * r2 - r3 * r3) / (2 * a * b)
+    density = (r1 - r2 - r3) / (a * b)
+    return np.where(x >= p, 1.0, cdf), np.where(np.abs(x) >= p, 0.0, density)
+
+
+def rect_coverage(
+    u: FloatArray,
+    v: FloatArray,
+    half: FloatArray,
+    widths_u: tuple[FloatArray, FloatArray],
+    widths_v: tuple[FloatArray, FloatArray],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Predicted share of footprints centred at ``(u, v)`` (face frame) inside the face.
+
+    Parameters
+    ----------
+    u, v : (K,) footprint centres in the face's own frame, mm
+    half : (K, 2) half sizes of the face
+    widths_u, widths_v : the footprint's two side projections onto each face axis
+
+    Returns
+    -------
+    coverage, d coverage / du, d coverage / dv : (K,)
+    """
+    # Both axes and both sides of each at once: few array operations on long arrays.
+    w1 = np.stack([widths_u[0], widths_v[0]])
+    w2 = np.stack([widths_u[1], widths_v[1]])
+    a = np.maximum(np.maximum(w1, w2), 1e-3)
+    b = np.maximum(np.minimum(w1, w2), 1e-3 * a)
+    s = np.stack([u, v])
+    h = half.T
+    a2, b2 = np.concatenate([a, a]), np.concatenate([b, b])
+    f, d = _trapezoid(np.concatenate([h - s, h + s]), a2, b2)
+    cov = f[:2] + f[2:] - 1.0  # (2, K): share within the face along u and along v
+    dcov = d[2:] - d[:2]
+    return cov[0] * cov[1], dcov[0] * cov[1], cov[0] * dcov[1]
