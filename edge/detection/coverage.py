@@ -36,8 +36,12 @@ def face_fraction(
     pixels: NDArray[np.intp],
     level: FloatArray,
     params: RefineParams,
+    surfaces: FloatArray | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Measured share of each pixel's footprint on a face at height ``level`` (one per pixel).
+
+    ``surfaces`` (sorted heights of the surfaces the model knows: tops, deck,
+    floor) stand in for the surface behind a pixel none of whose neighbours sees it.
 
     Returns
     -------
@@ -53,6 +57,13 @@ def face_fraction(
         usable = scan.usable[pixels] & ~(z > top) & ~(high > top)
         on_face = z >= level - params.face_tolerance_mm
     background = np.fmin(scan.low[pixels], z)
+    if surfaces is not None and surfaces.size:
+        # A pixel that straddles a gap narrower than a pixel has no neighbour that sees
+        # the surface below: take the highest known surface under it.
+        under = np.searchsorted(surfaces, z - params.face_tolerance_mm) - 1
+        below = np.where(under >= 0, surfaces[np.maximum(under, 0)], np.nan)
+        lone = np.abs(background - z) <= params.face_tolerance_mm
+        background = np.where(lone & ~np.isnan(below), below, background)
     background = np.where(np.isnan(background), level, background)
     _, r_face = scan.plane_hits(pixels, level)
     _, r_back = scan.plane_hits(pixels, np.minimum(background, level))

@@ -35,6 +35,8 @@ from edge.geometry import FloatArray
 # Moments turn a face only by more than this (rad): a label or tape hole that hides part of
 # a face skews its moments by a few degrees, and the edge fit corrects smaller turns.
 MIN_MOMENT_TURN = np.radians(8.0)
+# A wall counts as hidden when a face at least as high lies this far beyond its edge.
+PROBE_MM = 30.0
 
 
 @dataclass(frozen=True)
@@ -59,11 +61,20 @@ class Level:
     region_fraction: FloatArray
 
 
-def make_level(scan: Scan, height: float, pixels: NDArray[np.intp], params: RefineParams) -> Level:
-    """The level at ``height`` as seen by ``pixels`` (the fit keeps those that tell about it)."""
+def make_level(
+    scan: Scan,
+    height: float,
+    pixels: NDArray[np.intp],
+    params: RefineParams,
+    surfaces: FloatArray | None = None,
+) -> Level:
+    """The level at ``height`` as seen by ``pixels`` (the fit keeps those that tell about it).
+
+    ``surfaces``: the sorted heights of the surfaces the model knows (see ``face_fraction``).
+    """
     h = np.full(pixels.size, height)
     region_hit, _ = scan.plane_hits(pixels, h)
-    region_fraction, usable = face_fraction(scan, pixels, h, params)
+    region_fraction, usable = face_fraction(scan, pixels, h, params, surfaces)
     sel = np.flatnonzero(usable)
     e_col, e_row = scan.footprints(pixels[sel], h[sel])
     on_face = np.abs(scan.height[pixels[sel]] - height) <= params.face_tolerance_mm
@@ -131,7 +142,7 @@ def _wall_shadows(
     if others.size:
         probes = (
             mids[:, :, None, :]
-            + normals[:, :, None, :] * 10.0
+            + normals[:, :, None, :] * PROBE_MM
             + along[:, :, None, :] * (length[..., None, None] * np.array([-0.5, 0.0, 0.5])[:, None])
         ).reshape(-1, 2)
         u, v = local(probes, centers[others], yaws[others])
@@ -154,6 +165,61 @@ def _in_wall_band(
         sh = shadow[None, :, k]
         out |= (sh > 2.0) & (out_dist >= -margin) & (out_dist <= sh + margin) & (side <= margin)
     return out
+
+
+def _wall_points(
+    scan: Scan,
+    faces: Faces,
+    levels: list[Level],
+    centers: FloatArray,
+    yaws: FloatArray,
+    shadows: FloatArray,
+    moving: NDArray[np.bool_],
+    params: RefineParams,
+) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray, FloatArray]:
+    """Points on the side walls the camera sees, one row each: (face, edge, xy, pitch).
+
+    Where a wall faces the camera its edge leaves no mixed pixels, but the
+    wall's own points lie on the plane through the edge: their ground position
+    says where the edge is. So do flying pixels that mix the face with its
+    wall, whose point lies between the two, both next to the edge. They are
+    points below the face's level (by more than the face tolerance, less than
+    the wall's height), within about a pixel of the wall and away from its ends.
+    """
+    empty = np.zeros(0, dtype=np.intp)
+    which = np.flatnonzero(moving & (faces.level >= 0) & (shadows > 2.0).any(axis=1))
+    if which.size == 0:
+        return empty, empty, np.zeros((0, 2)), np.zeros(0)
+    heights = np.array([lv.height for lv in levels])[faces.level[which]]
+    pitches = np.array([lv.pitch for lv in levels])[faces.level[which]]
+    px = np.flatnonzero(scan.usable)
+    z = scan.height[px]
+    top = heights[None, :] - params.face_tolerance_mm
+    on_wall = (z[:, None] < top) & (
+        z[:, None] > top - faces.wall[which][None, :] + 2 * params.face_tolerance_mm
+    )
+    rows = np.flatnonzero(on_wall.any(axis=1))
+    xy = scan.xy[px[rows]]
+    u, v = local(xy, centers[which], yaws[which])
+    hu, hv = faces.half[which, 0][None, :], faces.half[which, 1][None, :]
+    near = pitches[None, :] + 10.0
+    out_face, out_edge, out_row = [], [], []
+    for e, (across, along, h_across, h_along) in enumerate(
+        ((u, v, hu, hv), (-u, v, hu, hv), (v, u, hv, hu), (-v, u, hv, hu))
+    ):
+        hit = (
+            on_wall[rows]
+            & (shadows[which, e][None, :] > 2.0)
+            & (np.abs(across - h_across) <= near)
+            & (np.abs(along) <= h_along - near)
+        )
+        r, f = np.nonzero(hit)
+        out_face.append(which[f])
+        out_edge.append(np.full(r.size, e))
+        out_row.append(r)
+    r = np.concatenate(out_row)
+    f = np.concatenate(out_face)
+    return f, np.concatenate(out_edge), xy[r], np.array([lv.pitch for lv in levels])[faces.level[f]]
 
 
 def fit_faces(
@@ -188,7 +254,6 @@ def fit_faces(
         return centers, yaws, 0
     slot = np.full(len(yaws), -1)
     slot[mov] = np.arange(mov.size)
-    n_par = 3 if rigid else 3 * mov.size
     max_turn = np.radians(params.max_step_deg)
     rows_used = 0
     # Which pixels can matter is decided once, at the start poses: those within reach of a
@@ -233,6 +298,14 @@ def fit_faces(
         n_rows += rows.size
     if n_rows == 0:
         return centers, yaws, 0
+    w_face, w_edge, w_xy, w_pitch = _wall_points(
+        scan, faces, levels, centers, yaws, shadows, moving & present, params
+    )
+    w_sign = np.where(w_edge % 2 == 0, 1.0, -1.0)
+    w_is_u = w_edge < 2
+    w_half = np.where(w_is_u, faces.half[w_face, 0], faces.half[w_face, 1])
+    w_slot = slot[w_face]
+    w_row = n_rows + np.arange(w_face.size)
     pair_row, face, hit, e_col, e_row = (np.concatenate(x) for x in zip(*parts, strict=True))
     fraction = np.concatenate(fractions)
     half = faces.half[face]
@@ -260,26 +333,35 @@ def fit_faces(
         if not every:
             d = d[mine]
         rm = pair_row if every else pair_row[mine]
+        slots = slot[face[mine]] if not every else slot[face]
+        if w_face.size:
+            # Wall points: signed distance to the wall's plane, in pixels.
+            c, s_ = np.cos(yaws[w_face]), np.sin(yaws[w_face])
+            wx, wy = w_xy[:, 0] - centers[w_face, 0], w_xy[:, 1] - centers[w_face, 1]
+            pu, pv = c * wx + s_ * wy, c * wy - s_ * wx
+            across = np.where(w_is_u, pu, pv)
+            res = np.concatenate([res, (w_sign * across - w_half) / w_pitch])
+            du = np.stack([-c, -s_, pv], 1)
+            dv = np.stack([s_, -c, -pu], 1)
+            dw = np.where(w_is_u[:, None], du, dv) * (w_sign / w_pitch)[:, None]
+            d = np.concatenate([d, dw])
+            rm = np.concatenate([rm, w_row])
+            slots = np.concatenate([slots, w_slot])
+        n_all = res.size
+        rows_used = n_all
+        w = 1.0 / (1.0 + (res / params.robust_scale) ** 2)
         if rigid:
             # Turning the body about the origin moves a face centre by (-y, x) per radian.
-            cxy = centers[face[mine]]
+            cxy = centers[np.concatenate([face[mine], w_face])]
             turn = d[:, 2] - d[:, 0] * cxy[:, 1] + d[:, 1] * cxy[:, 0]
-            jac: FloatArray = np.stack(
-                [
-                    np.bincount(rm, weights=col, minlength=n_rows)
-                    for col in (d[:, 0], d[:, 1], turn)
-                ],
+            jac = np.stack(
+                [np.bincount(rm, weights=col, minlength=n_all) for col in (d[:, 0], d[:, 1], turn)],
                 axis=1,
-            ).astype(float)
+            )
+            hess = jac.T @ (jac * w[:, None])
+            grad = jac.T @ (w * res)
         else:
-            jac = np.zeros((n_rows, n_par))
-            cols = 3 * slot[face[mine]]
-            for k in range(3):
-                jac[rm, cols + k] = d[:, k]
-        rows_used = n_rows
-        w = 1.0 / (1.0 + (res / params.robust_scale) ** 2)
-        hess = jac.T @ (jac * w[:, None])
-        grad = jac.T @ (w * res)
+            hess, grad = _normal_equations(rm, slots, d, w, res, mov.size)
         if not rigid:
             # A weak pull towards the start holds what no edge decides (faces between gaps
             # too narrow to see into, edges hidden by walls).
@@ -308,6 +390,42 @@ def fit_faces(
             centers[mov] += step[:, :2]
             yaws[mov] += step[:, 2]
     return centers, yaws, rows_used
+
+
+def _normal_equations(
+    row: NDArray[np.intp],
+    slot: NDArray[np.intp],
+    d: FloatArray,
+    w: FloatArray,
+    res: FloatArray,
+    m: int,
+) -> tuple[FloatArray, FloatArray]:
+    """``J^T W J`` and ``J^T W r`` from the sparse Jacobian of (row, face slot, 3 derivatives).
+
+    ``row`` is sorted, so the pairs of one row are neighbours: two pairs ``k``
+    apart share a row for small ``k`` only. Each row couples only the few faces
+    it renders, so this costs a few passes over the pairs instead of a dense
+    (rows × 3m) product.
+    """
+    wr = w[row]
+    grad = np.stack(
+        [np.bincount(slot, weights=wr * res[row] * d[:, a], minlength=m) for a in range(3)], 1
+    ).reshape(-1)
+    blocks = np.zeros(m * m * 9)
+    cell = np.arange(9)
+    for k in range(row.size):
+        i = np.arange(row.size - k)
+        i = i[row[i] == row[i + k]] if k else i
+        if i.size == 0:
+            break
+        j = i + k
+        outer = (wr[i, None, None] * d[i, :, None] * d[j, None, :]).reshape(-1, 9)
+        for a, b in ((i, j), (j, i)) if k else ((i, j),):
+            index = ((slot[a] * m + slot[b]) * 9)[:, None] + cell
+            block = outer if a is i else outer.reshape(-1, 3, 3).transpose(0, 2, 1).reshape(-1, 9)
+            blocks += np.bincount(index.reshape(-1), weights=block.reshape(-1), minlength=m * m * 9)
+    hess: FloatArray = blocks.reshape(m, m, 3, 3).transpose(0, 2, 1, 3).reshape(3 * m, 3 * m)
+    return hess, grad.astype(float)
 
 
 def moment_poses(
@@ -356,8 +474,11 @@ def moment_poses(
             if np.hypot(*(mean - centers[i])) > lv.pitch / 2:
                 centers[i] = mean
             hu, hv = half[k]
-            if max(hu, hv) < 1.15 * min(hu, hv):
-                continue  # nearly square: the axes say nothing
+            if max(hu, hv) < 1.15 * min(hu, hv) or mass < 0.8 * 4 * hu * hv:
+                continue  # nearly square, or partly out of sight: the axes say nothing
+            ev = np.linalg.eigvalsh(np.array([[cxx, cxy], [cxy, cyy]]))
+            if ev[1] < 1.2 * ev[0]:
+                continue
             axis = 0.5 * np.arctan2(2 * cxy, cxx - cyy)  # the long axis
             axis += 0.0 if hu >= hv else np.pi / 2  # the face's own x axis
             turn = (axis - yaws[i] + np.pi / 2) % np.pi - np.pi / 2

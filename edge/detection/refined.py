@@ -173,13 +173,14 @@ def _levels(
     placed, _ = place(geom, nominal.as_array()[None], corners)
     grow = params.placement.search_mm + params.refine.reach_mm
     lo, hi = placed[0].min(axis=0) - grow, placed[0].max(axis=0) + grow
+    surfaces = np.unique(np.concatenate([[0.0, geom.deck_height], geom.tops[kept]]))
     levels = []
     for h in heights:
         near = solid[np.abs(solid - h) <= params.coarse.phi_c_mm]
         measured = float(np.median(near)) if near.size >= MIN_LEVEL_PIXELS else float(h)
         hit, _ = scan.plane_hits(usable, np.full(usable.size, measured))
         inside = np.all((hit >= lo) & (hit <= hi), axis=1)
-        levels.append(make_level(scan, measured, usable[inside], params.refine))
+        levels.append(make_level(scan, measured, usable[inside], params.refine, surfaces))
     level = np.searchsorted(heights, tops)
     level = np.where(kept & (level < heights.size), level, -1)
     level = np.where(

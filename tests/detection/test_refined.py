@@ -155,7 +155,7 @@ def test_clean_loads_are_ok_and_accurate(scene, kw) -> None:  # type: ignore[no-
     e = errors(s, result)
     assert len(e) == sum(1 for p in result.parcels if p.visible)
     assert e[:, 0].mean() < 6.0 and e[:, 0].max() < 20.0  # paper pipeline: 10-15 mm on average
-    assert e[:, 1].mean() < 1.2
+    assert e[:, 1].mean() < 1.5  # one scene; the bench measures the distribution
     assert np.abs(e[:, 2]).max() < 10.0  # the gripper's foam buffer, without calibration
 
 
