@@ -319,6 +319,7 @@ def fit_faces(
         e_row[:, 0].copy(),
         e_row[:, 1].copy(),
     )
+    products = None
     for it in range(iterations):
         blur = params.blur_mm * max(0.0, 1.0 - it / max(iterations - 2, 1))
         cy, sy = np.cos(yaws)[face], np.sin(yaws)[face]
@@ -361,7 +362,9 @@ def fit_faces(
             hess = jac.T @ (jac * w[:, None])
             grad = jac.T @ (w * res)
         else:
-            hess, grad = _normal_equations(rm, slots, d, w, res, mov.size)
+            if products is None:  # the pairs are the same in every step
+                products = _pair_products(rm, slots, mov.size)
+            hess, grad = _normal_equations(rm, slots, d, w, res, mov.size, products)
         if not rigid:
             # A weak pull towards the start holds what no edge decides (faces between gaps
             # too narrow to see into, edges hidden by walls).
@@ -392,6 +395,27 @@ def fit_faces(
     return centers, yaws, rows_used
 
 
+def _pair_products(
+    row: NDArray[np.intp], slot: NDArray[np.intp], m: int
+) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """Which pairs' derivatives multiply into which cells of ``J^T W J``.
+
+    Returns pair indices ``a``, ``b`` (two pairs of one row, both orders) and
+    the flat index of each of their 3×3 products in the (m, m, 3, 3) blocks.
+    ``row`` is sorted, so the pairs of one row are neighbours.
+    """
+    firsts, seconds = [np.arange(row.size)], [np.arange(row.size)]
+    for k in range(1, row.size):
+        i = np.flatnonzero(row[:-k] == row[k:])
+        if i.size == 0:
+            break
+        firsts += [i, i + k]
+        seconds += [i + k, i]
+    a, b = np.concatenate(firsts), np.concatenate(seconds)
+    index = ((slot[a] * m + slot[b]) * 9)[:, None] + np.arange(9)
+    return a, b, index.reshape(-1)
+
+
 def _normal_equations(
     row: NDArray[np.intp],
     slot: NDArray[np.intp],
@@ -399,33 +423,22 @@ def _normal_equations(
     w: FloatArray,
     res: FloatArray,
     m: int,
+    products: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]],
 ) -> tuple[FloatArray, FloatArray]:
-    """``J^T W J`` and ``J^T W r`` from the sparse Jacobian of (row, face slot, 3 derivatives).
+    """``J^T W J`` and ``J^T W r`` from the sparse Jacobian (row, face slot, 3 derivatives).
 
-    ``row`` is sorted, so the pairs of one row are neighbours: two pairs ``k``
-    apart share a row for small ``k`` only. Each row couples only the few faces
-    it renders, so this costs a few passes over the pairs instead of a dense
-    (rows × 3m) product.
+    Each row couples only the few faces it renders, so this is a few passes
+    over the pairs instead of a dense (rows × 3m) product.
     """
     wr = w[row]
     grad = np.stack(
-        [np.bincount(slot, weights=wr * res[row] * d[:, a], minlength=m) for a in range(3)], 1
+        [np.bincount(slot, weights=wr * res[row] * d[:, k], minlength=m) for k in range(3)], 1
     ).reshape(-1)
-    blocks = np.zeros(m * m * 9)
-    cell = np.arange(9)
-    for k in range(row.size):
-        i = np.arange(row.size - k)
-        i = i[row[i] == row[i + k]] if k else i
-        if i.size == 0:
-            break
-        j = i + k
-        outer = (wr[i, None, None] * d[i, :, None] * d[j, None, :]).reshape(-1, 9)
-        for a, b in ((i, j), (j, i)) if k else ((i, j),):
-            index = ((slot[a] * m + slot[b]) * 9)[:, None] + cell
-            block = outer if a is i else outer.reshape(-1, 3, 3).transpose(0, 2, 1).reshape(-1, 9)
-            blocks += np.bincount(index.reshape(-1), weights=block.reshape(-1), minlength=m * m * 9)
-    hess: FloatArray = blocks.reshape(m, m, 3, 3).transpose(0, 2, 1, 3).reshape(3 * m, 3 * m)
-    return hess, grad.astype(float)
+    a, b, index = products
+    outer = wr[a, None, None] * d[a, :, None] * d[b, None, :]
+    blocks = np.bincount(index, weights=outer.reshape(-1), minlength=m * m * 9)
+    hess = blocks.reshape(m, m, 3, 3).transpose(0, 2, 1, 3).reshape(3 * m, 3 * m).astype(float)
+    return np.asarray(hess, dtype=float), np.asarray(grad, dtype=float)
 
 
 def moment_poses(
