@@ -66,6 +66,8 @@ detection:
     ransac_iterations: 48  # floor-plane hypotheses ([8, 10000])
     ransac_points: 800  # floor hypotheses are scored on at most this many points ([50, 100000])
     coarse_iterations: 3  # Gauss-Newton steps of the whole load after the moment match ([0, 50])
+    coarse_rounds: 3  # rounds of those steps, each with the pixels near the edges picked anew ([1, 10])
+    load_axes: false  # turn the load by its top level's principal axes first (a moved parcel skews them)
     fine_iterations: 6  # Gauss-Newton steps of the single parcels ([0, 50])
     blur_mm: 25.0  # the first steps see edges blurred by this (wider capture range) ([0.0, 500.0])
     robust_scale: 0.25  # coverage residual where the Cauchy loss starts to discount a pixel ([0.01, 10.0])

@@ -224,6 +224,13 @@ class RefineParams:
     coarse_iterations: int = setting(
         3, lo=0, hi=50, doc="Gauss-Newton steps of the whole load after the moment match"
     )
+    coarse_rounds: int = setting(
+        3, lo=1, hi=10, doc="rounds of those steps, each with the pixels near the edges picked anew"
+    )
+    load_axes: bool = setting(
+        False,
+        doc="turn the load by its top level's principal axes first (a moved parcel skews them)",
+    )
     fine_iterations: int = setting(6, lo=0, hi=50, doc="Gauss-Newton steps of the single parcels")
     blur_mm: float = setting(
         25.0,

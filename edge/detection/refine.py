@@ -35,6 +35,7 @@ from edge.geometry import FloatArray
 # Moments turn a face only by more than this (rad): a label or tape hole that hides part of
 # a face skews its moments by a few degrees, and the edge fit corrects smaller turns.
 MIN_MOMENT_TURN = np.radians(8.0)
+MIN_PARTIAL_TURN = np.radians(15.0)
 # A wall counts as hidden when a face at least as high lies this far beyond its edge.
 PROBE_MM = 30.0
 
@@ -59,6 +60,8 @@ class Level:
     region: NDArray[np.intp]  # every usable pixel near the load, also those left out above
     region_hit: FloatArray
     region_fraction: FloatArray
+    holes_hit: FloatArray  # (H, 2) where over-exposed pixels' rays meet the level
+    holes_area: FloatArray
 
 
 def make_level(
@@ -80,6 +83,16 @@ def make_level(
     on_face = np.abs(scan.height[pixels[sel]] - height) <= params.face_tolerance_mm
     area = np.abs(e_col[:, 0] * e_row[:, 1] - e_col[:, 1] * e_row[:, 0])
     pitch = float(max(np.hypot(*e_col.T).max(initial=1.0), np.hypot(*e_row.T).max(initial=1.0)))
+    # Over-exposed pixels amid pixels that all see this level: tape or labels on its faces.
+    with np.errstate(invalid="ignore"):
+        amid = (np.abs(scan.high - height) <= params.face_tolerance_mm) & (
+            np.abs(scan.low - height) <= params.face_tolerance_mm
+        )
+    holes = np.flatnonzero(scan.saturated & amid)
+    hh = np.full(holes.size, height)
+    holes_hit, _ = scan.plane_hits(holes, hh)
+    hc, hr = scan.footprints(holes, hh)
+    holes_area = np.abs(hc[:, 0] * hr[:, 1] - hc[:, 1] * hr[:, 0])
     return Level(
         height,
         pixels[sel],
@@ -93,6 +106,8 @@ def make_level(
         pixels,
         region_hit,
         region_fraction,
+        holes_hit,
+        holes_area,
     )
 
 
@@ -466,10 +481,22 @@ def moment_poses(
         pick = lv.on_face
         if todo.size == 0 or not pick.any():
             continue
-        hit, area = lv.hit[pick], lv.area[pick]
-        u, v = local(hit, centers[members], yaws[members])
         half = faces.half[members]
-        d_out = np.maximum(np.abs(u) - half[None, :, 0], np.abs(v) - half[None, :, 1])
+        # Over-exposed pixels well inside a face are tape or labels on it: they count too.
+        hu, hv = local(lv.holes_hit, centers[members], yaws[members])
+        h_out = np.maximum(np.abs(hu) - half[None, :, 0], np.abs(hv) - half[None, :, 1])
+        inner = (h_out <= -lv.pitch).any(axis=1)
+        hit = np.concatenate([lv.hit[pick], lv.holes_hit[inner]])
+        area = np.concatenate([lv.area[pick], lv.holes_area[inner]])
+        u, v = local(hit, centers[members], yaws[members])
+        gu, gv = np.abs(u) - half[None, :, 0], np.abs(v) - half[None, :, 1]
+        # Euclidean distance outside a face, depth inside: beyond a face's edge a pixel is
+        # nearer to it than to the neighbour beside it, which the max-norm would tie.
+        d_out = np.where(
+            (gu > 0) | (gv > 0),
+            np.hypot(np.maximum(gu, 0.0), np.maximum(gv, 0.0)),
+            np.maximum(gu, gv),
+        )
         owner = np.argmin(d_out, axis=1)
         owned = d_out[np.arange(len(owner)), owner] <= reach
         for i in todo:
@@ -487,14 +514,16 @@ def moment_poses(
             if np.hypot(*(mean - centers[i])) > lv.pitch / 2:
                 centers[i] = mean
             hu, hv = half[k]
-            if max(hu, hv) < 1.15 * min(hu, hv) or mass < 0.8 * 4 * hu * hv:
-                continue  # nearly square, or partly out of sight: the axes say nothing
+            if max(hu, hv) < 1.15 * min(hu, hv):
+                continue  # nearly square: the axes say nothing
             ev = np.linalg.eigvalsh(np.array([[cxx, cxy], [cxy, cyy]]))
             if ev[1] < 1.2 * ev[0]:
                 continue
             axis = 0.5 * np.arctan2(2 * cxy, cxx - cyy)  # the long axis
             axis += 0.0 if hu >= hv else np.pi / 2  # the face's own x axis
             turn = (axis - yaws[i] + np.pi / 2) % np.pi - np.pi / 2
-            if MIN_MOMENT_TURN <= abs(turn) <= max_turn:
+            # A face partly out of sight has skewed axes: then only a large turn is believed.
+            least = MIN_MOMENT_TURN if mass >= 0.8 * 4 * hu * hv else MIN_PARTIAL_TURN
+            if least <= abs(turn) <= max_turn:
                 yaws[i] += turn
     return centers, yaws

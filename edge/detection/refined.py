@@ -80,9 +80,11 @@ def detect(frame: Frame, model: PalletModel, params: DetectionParams = DEFAULT_P
 
     pose = _load_moments(levels, faces, geom, seen_faces, nominal, params)
     centers, yaws = (a[0] for a in place(geom, pose.as_array()[None]))
-    centers, yaws, rows = fit_faces(
-        scan, levels, faces, centers, yaws, kept, seen_faces, True, rp.coarse_iterations, rp
-    )
+    rows = 0
+    for _ in range(rp.coarse_rounds):  # each round picks the pixels near the edges anew
+        centers, yaws, rows = fit_faces(
+            scan, levels, faces, centers, yaws, kept, seen_faces, True, rp.coarse_iterations, rp
+        )
     pose = _pose_from(geom, pose, centers, yaws, seen_faces)
     centers_c, yaws_c = (a[0] for a in place(geom, pose.as_array()[None]))
     coarse = CoarseResult(pose, kept, r_z, rp.coarse_iterations, rows)
@@ -238,9 +240,10 @@ def _load_moments(
     obs = np.array([[wgt @ (d[:, 0] ** 2), wgt @ (d[:, 0] * d[:, 1])], [0.0, wgt @ (d[:, 1] ** 2)]])
     obs[1, 0] = obs[0, 1]
     _, m_mean, m_cov = _rect_moments(geom.centers[members], half, geom.yaws[members])
+    rp_axes = params.refine.load_axes
     yaw = nominal.yaw
     ev_o, ev_m = np.linalg.eigvalsh(obs), np.linalg.eigvalsh(m_cov)
-    if ev_m[1] > 1.3 * ev_m[0] and ev_o[1] > 1.3 * ev_o[0]:
+    if rp_axes and ev_m[1] > 1.3 * ev_m[0] and ev_o[1] > 1.3 * ev_o[0]:
         axis_o = 0.5 * np.arctan2(2 * obs[0, 1], obs[0, 0] - obs[1, 1])
         axis_m = 0.5 * np.arctan2(2 * m_cov[0, 1], m_cov[0, 0] - m_cov[1, 1])
         turn = (axis_o - axis_m - nominal.yaw + np.pi / 2) % np.pi - np.pi / 2

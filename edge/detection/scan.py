@@ -57,6 +57,7 @@ class Scan:
     low, high : (P,) lowest and highest height of the non-flying usable pixels of
         the 3×3 neighbourhood, the pixel itself included (nan if none)
     amp_low, amp_high : (P,) amplitude of those two pixels
+    saturated : (P,) over-exposed pixels (no point: glossy tape and labels on faces)
     """
 
     shape: tuple[int, int]
@@ -74,6 +75,7 @@ class Scan:
     high: FloatArray
     amp_low: FloatArray
     amp_high: FloatArray
+    saturated: NDArray[np.bool_]  # over-exposed: glossy tape and labels, on faces
 
     def plane_hits(self, pixels: NDArray[np.intp], h: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Where the rays of ``pixels`` meet the planes ``z = h`` (one per pixel).
@@ -231,6 +233,7 @@ def scan_frame(
         high=high,
         amp_low=amp_low,
         amp_high=amp_high,
+        saturated=(frame.z == OVEREXPOSED).reshape(-1),
     )
     return scan, FrameStats(**stats), int(flying.sum())
 
