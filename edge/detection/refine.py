@@ -32,9 +32,9 @@ from edge.detection.params import RefineParams
 from edge.detection.scan import Scan
 from edge.geometry import FloatArray
 
-# Moments turn a face only by more than this (rad): a label or tape hole that hides part of
-# a face skews its moments by a few degrees, and the edge fit corrects smaller turns.
-MIN_MOMENT_TURN = np.radians(8.0)
+# Moments turn a face only by more than this (rad); the edge fit corrects smaller turns.
+# (Over-exposed tape and labels count as the face's pixels: holes would skew the axes.)
+MIN_MOMENT_TURN = np.radians(3.0)
 MIN_PARTIAL_TURN = np.radians(15.0)
 # A wall counts as hidden when a face at least as high lies this far beyond its edge.
 PROBE_MM = 30.0
