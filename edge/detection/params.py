@@ -233,13 +233,13 @@ class RefineParams:
     )
     fine_iterations: int = setting(6, lo=0, hi=50, doc="Gauss-Newton steps of the single parcels")
     blur_mm: float = setting(
-        25.0,
+        15.0,
         lo=0.0,
         hi=500.0,
         doc="the first steps see edges blurred by this (wider capture range)",
     )
     robust_scale: float = setting(
-        0.25,
+        0.4,
         lo=0.01,
         hi=10.0,
         doc="coverage residual where the Cauchy loss starts to discount a pixel",

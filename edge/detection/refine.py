@@ -18,6 +18,10 @@ Pixels that say nothing reliable are left out: those seeing something
 higher than the level (the face is hidden or the pixel mixes with a higher
 surface), and those near a face edge whose side wall the camera sees (there
 the depth runs on smoothly down the wall, so the edge leaves no mixed pixel).
+Instead, the points on such a wall give rows of their own: their distance to
+the wall's plane. A weak pull towards the start pose holds what no edge
+decides. Large moves and turns are first caught by the moments of the pixels
+each face owns (:func:`moment_poses`).
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from edge.geometry import FloatArray
 # Moments turn a face only by more than this (rad); the edge fit corrects smaller turns.
 # (Over-exposed tape and labels count as the face's pixels: holes would skew the axes.)
 MIN_MOMENT_TURN = np.radians(3.0)
+# A face partly out of sight (less than 80 % of it seen) is turned only by more than this.
 MIN_PARTIAL_TURN = np.radians(15.0)
 # A wall counts as hidden when a face at least as high lies this far beyond its edge.
 PROBE_MM = 30.0
@@ -121,7 +126,10 @@ class Faces:
 
 
 def local(points: FloatArray, center: FloatArray, yaw: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Coordinates (K, F) of points (K, 2) in faces' own frames (F centres, yaws)."""
+    """Coordinates (K, F) of points (K, 2) in faces' own frames (F centres, yaws).
+
+    Like :func:`edge.geometry.to_local`, laid out pixels × faces for row-wise reductions.
+    """
     c, s = np.cos(yaw), np.sin(yaw)
     dx = points[:, None, 0] - center[None, :, 0]
     dy = points[:, None, 1] - center[None, :, 1]

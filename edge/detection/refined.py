@@ -6,16 +6,18 @@ pixel grid, this pipeline fits the face *edges* to sub-pixel accuracy:
 1. ``scan``: every pixel's ray and point in the ground frame; spikes out,
    flying pixels labelled (kept away from the floor fit and verification);
 2. which parcels can be there (eq. 9) and their top levels, each measured;
-3. the whole load: moments of the top level's pixels, then a rigid fit of
-   all face edges (``refine.fit_faces``, 3 unknowns);
+3. the whole load: the centroid of the top level's pixels (at the nominal
+   turn), then rounds of a rigid fit of all face edges (``refine.fit_faces``,
+   3 unknowns);
 4. every visible face: moments of the pixels it owns (large moves and turns),
    a presence test, then the joint sub-pixel edge fit (3 unknowns per face);
 5. presence (eq. 18), height, and verification: points too far above the
    fitted model form blobs (flying pixels excluded).
 
 Cost is linear in pixels and faces: each step is a handful of array
-operations over the pixels near edges; no loop over points, and the per-level
-measurements are made once and shared by every step.
+operations over the pixels near edges (loops run over levels and faces, never
+over points), and the per-level measurements are made once and shared by
+every step.
 """
 
 from __future__ import annotations
