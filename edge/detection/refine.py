@@ -256,8 +256,12 @@ def fit_faces(
     rigid: bool,
     iterations: int,
     params: RefineParams,
+    blur_mm: float | None = None,
 ) -> tuple[FloatArray, FloatArray, int]:
     """Gauss-Newton fit of face poses to the face fractions of all levels.
+
+    The first steps see the edges blurred by ``blur_mm`` (default
+    ``params.blur_mm``), the blur shrinking to none for the last two.
 
     Parameters
     ----------
@@ -282,7 +286,7 @@ def fit_faces(
     # Which pixels can matter is decided once, at the start poses: those within reach of a
     # moving face's edge over the steps to come, less those near a seen side wall.
     shadows = _wall_shadows(scan, faces, levels, centers, yaws, present)
-    blur0 = params.blur_mm
+    blur0 = params.blur_mm if blur_mm is None else blur_mm
     parts: list[tuple[NDArray[np.intp], NDArray[np.intp], FloatArray, FloatArray, FloatArray]] = []
     fractions: list[FloatArray] = []
     n_rows = 0
@@ -344,7 +348,7 @@ def fit_faces(
     )
     products = None
     for it in range(iterations):
-        blur = params.blur_mm * max(0.0, 1.0 - it / max(iterations - 2, 1))
+        blur = blur0 * max(0.0, 1.0 - it / max(iterations - 2, 1))
         cy, sy = np.cos(yaws)[face], np.sin(yaws)[face]
         dx, dy = hx - centers[:, 0][face], hy - centers[:, 1][face]
         uu, vv = cy * dx + sy * dy, cy * dy - sy * dx

@@ -54,6 +54,9 @@ from edge.result import Detection, Verdict
 DEFAULT_PARAMS = DetectionParams()
 # Rays must cross an occluding box by this much to count as blocked (mm).
 OCCLUSION_SHRINK_MM = 2.0
+# A round of the load's fit that moves it less than this ends the rounds.
+ROUND_DONE_MM = 3.0
+ROUND_DONE_RAD = np.radians(0.5)
 # A level is measured from at least this many pixels, else the model's height is used.
 MIN_LEVEL_PIXELS = 10
 
@@ -83,10 +86,27 @@ def detect(frame: Frame, model: PalletModel, params: DetectionParams = DEFAULT_P
     pose = _load_moments(levels, faces, geom, seen_faces, nominal, params)
     centers, yaws = (a[0] for a in place(geom, pose.as_array()[None]))
     rows = 0
-    for _ in range(rp.coarse_rounds):  # each round picks the pixels near the edges anew
+    for k in range(rp.coarse_rounds):  # each round picks the pixels near the edges anew
+        before = _pose_from(geom, pose, centers, yaws, seen_faces)
         centers, yaws, rows = fit_faces(
-            scan, levels, faces, centers, yaws, kept, seen_faces, True, rp.coarse_iterations, rp
+            scan,
+            levels,
+            faces,
+            centers,
+            yaws,
+            kept,
+            seen_faces,
+            True,
+            rp.coarse_iterations,
+            rp,
+            None if k == 0 else 0.0,  # only the first round needs the wide capture range
         )
+        after = _pose_from(geom, pose, centers, yaws, seen_faces)
+        if (
+            np.hypot(after.x - before.x, after.y - before.y) < ROUND_DONE_MM
+            and abs(after.yaw - before.yaw) < ROUND_DONE_RAD
+        ):
+            break  # the load stays where it is: another round would find the same pixels
     pose = _pose_from(geom, pose, centers, yaws, seen_faces)
     centers_c, yaws_c = (a[0] for a in place(geom, pose.as_array()[None]))
     coarse = CoarseResult(pose, kept, r_z, rp.coarse_iterations, rows)
