@@ -209,11 +209,13 @@ def timing(runs: int, seed0: int, params: DetectionParams) -> dict[str, Any]:
             f"{out[res][3]:.1f} |"
         )
         sys.stdout.flush()
-    ratio = out["352x264"][2] / out["64x50"][2]
-    print(f"\n352x264 / 64x50 (median cpu): {ratio:.1f}x")
+    ratio = out["352x264"][0] / out["64x50"][0]
+    cpu_ratio = out["352x264"][2] / out["64x50"][2]
+    # At high resolution numpy's BLAS runs on both cores: CPU time exceeds the wall clock.
+    print(f"\n352x264 / 64x50: {ratio:.1f}x (median wall), {cpu_ratio:.1f}x (median cpu)")
     return {
-        "median_ms": out["64x50"][2],
-        "worst_ms": out["64x50"][3],
+        "median_ms": out["64x50"][0],
+        "worst_ms": out["64x50"][1],
         "hires_ratio": ratio,
     }
 
