@@ -15,6 +15,7 @@ The paper's own figures are printed beside ours. Seeds start at
 ``BENCH_SEED_BASE`` (100000), which tests and tuning never use.
 
     python bench/paper_eval.py                 # everything, 30 runs per cell
+    python bench/paper_eval.py --method edge   # the same for the sub-pixel pipeline
     python bench/paper_eval.py --runs 5 --part accuracy
 """
 
@@ -250,14 +251,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=30, help="runs per table cell (paper: 30)")
     ap.add_argument("--part", choices=["accuracy", "verdicts", "runtime", "all"], default="all")
     ap.add_argument("--seed-base", type=int, default=BENCH_SEED_BASE)
+    ap.add_argument(
+        "--method",
+        choices=["edge", "paper"],
+        default="paper",
+        help="paper: the literal paper pipeline (default); edge: the sub-pixel one",
+    )
     args = ap.parse_args(argv)
-    params = DetectionParams()
+    params = replace(DetectionParams(), method=args.method)
 
     def detector(scene: SimulatedScene) -> Detection:
         return detect(scene.frame, scene.model, params)
 
     started = time.perf_counter()
-    print(f"# edge paper evaluation: {args.runs} runs per cell, seeds from {args.seed_base}")
+    print(
+        f"# edge paper evaluation: method {args.method}, {args.runs} runs per cell, "
+        f"seeds from {args.seed_base}"
+    )
     if args.part in ("accuracy", "all"):
         accuracy(args.runs, detector, args.seed_base)
     if args.part in ("verdicts", "all"):

@@ -202,13 +202,19 @@ def locate_on_image(
 
 
 def unexplained_spots(detection: Detection) -> list[Mapping[str, Any]]:
-    """The detection's unexplained blobs (``diagnostics["unexplained"]``), well-formed ones only."""
+    """The unexplained blobs that are UNEXPECTED_OBJECT reasons, well-formed ones only.
+
+    ``diagnostics["unexplained"]`` also lists blobs too small to be a reason
+    (largest first); only the first as many as there are object reasons are
+    the objects the verdict is about.
+    """
     spots = detection.diagnostics.get("unexplained", [])
     if not isinstance(spots, list):
         return []
+    objects = sum(r.code is ReasonCode.UNEXPECTED_OBJECT for r in detection.reasons)
     return [
         s
-        for s in spots
+        for s in spots[:objects]
         if isinstance(s, Mapping)
         and isinstance(s.get("x_mm"), int | float)
         and isinstance(s.get("y_mm"), int | float)
