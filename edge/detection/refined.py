@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from edge.detection import pipeline as paper
 from edge.detection.coarse import CoarseResult, discard_above_cloud
 from edge.detection.fine import Presence
 from edge.detection.params import DetectionParams
@@ -68,6 +69,9 @@ def detect(frame: Frame, model: PalletModel, params: DetectionParams = DEFAULT_P
     raises for a pallet that is not OK. A frame that cannot be used gives
     ``BAD_FRAME``.
     """
+    if not len(model):
+        # Nothing to fit: whether the deck is empty is the paper pipeline's check.
+        return paper.detect(frame, model, params)
     clock = Clock()
     rp = params.refine
     geom = ModelGeometry.from_model(model)

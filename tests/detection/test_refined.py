@@ -18,7 +18,7 @@ from edge.detection.pipeline import detect as paper_detect
 from edge.detection.scan import Scan, scan_frame
 from edge.result import ReasonCode, Verdict
 from edge.sim.render import IDEAL_PMD
-from edge.sim.scenarios import SimulatedScene
+from edge.sim.scenarios import SceneSpec, SimulatedScene, build, rerender
 
 # A noiseless sensor whose pixels still integrate their footprint (IDEAL_PMD samples one ray).
 MIXING_PMD = replace(IDEAL_PMD, sub=6)
@@ -189,3 +189,17 @@ def test_shifted_parcel_is_located_to_a_few_mm(scene) -> None:  # type: ignore[n
     assert np.hypot(target.dx_mm, target.dy_mm) > 110  # measured by the fine fit
     e = errors(s, result, {s.truth.target})
     assert e[0, 0] < 10.0 and e[0, 1] < 2.0
+
+
+def test_an_emptied_pallet_is_checked_for_leftovers() -> None:
+    """Every parcel picked: OK only when nothing is left on the deck."""
+    scene = build(SceneSpec(layers=2), seed=41)
+    everything = list(scene.parcel_boxes)
+    empty_model = scene.model.without(everything)
+    emptied = rerender(scene, everything, np.random.default_rng(1))
+    result = detect(emptied, empty_model)
+    assert result.verdict is Verdict.OK and result.parcels == ()
+    left_behind = rerender(scene, everything[1:], np.random.default_rng(2))
+    result = detect(left_behind, empty_model)
+    assert result.verdict is Verdict.NOK
+    assert [r.code for r in result.reasons] == [ReasonCode.UNEXPECTED_OBJECT]

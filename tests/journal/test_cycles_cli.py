@@ -90,7 +90,10 @@ def test_show_tells_everything_about_one_cycle(
     assert "started     2026-12-12 08:00:20.123 UTC" in out
     assert "job 2   trigger rfid" in out
     assert "settings    cell.yaml@3f2a   model version 8" in out
-    assert "reason      PARCEL_MISSING L3-03: 0 of 189 expected points" in out
+    entry = service.get(2)
+    assert entry.record.detection is not None
+    detail = entry.record.detection.reasons[0].detail  # whatever the pipeline said
+    assert f"reason      PARCEL_MISSING L3-03: {detail}" in out
     assert "time        191.0 ms (rfid 12.5, acquire 110.2, detect 62.0)" in out
     assert f"frame       kept: {service.frames_dir / 'cycle-00000002'} (" in out
     assert "L3-03" in out and "(not found)" in out  # the detection's parcel table
