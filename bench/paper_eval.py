@@ -15,6 +15,7 @@ The paper's own figures are printed beside ours. Seeds start at
 ``BENCH_SEED_BASE`` (100000), which tests and tuning never use.
 
     python bench/paper_eval.py                 # everything, 30 runs per cell
+    python bench/paper_eval.py --method edge   # the same for the sub-pixel pipeline
     python bench/paper_eval.py --runs 5 --part accuracy
 """
 
@@ -84,9 +85,8 @@ def run_cases(cases: list[Case], detector: Callable[[SimulatedScene], Detection]
             yield case, scene, detector(scene)
 
 
-def accuracy(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: int) -> None:
-    print("\n## Accuracy (Fig. 14): the displaced parcel of the top layer")
-    print(f"paper: xy {PAPER['xy']}, rotations {PAPER['rotation']}, z {PAPER['z']}\n")
+def accuracy_perturbations() -> list[tuple[str, dict[str, Any]]]:
+    """Fig. 14's displacements of one top-layer parcel: (label, SceneSpec fields)."""
     perturbations: list[tuple[str, dict[str, Any]]] = []
     for d in (50, 100, 150):
         perturbations.append(
@@ -98,6 +98,18 @@ def accuracy(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: 
         )
     for a in (5, 15, 30):
         perturbations.append((f"rotate {a}°", {"scenario": "rotate", "rotate_deg": a}))
+    return perturbations
+
+
+def accuracy_spec(layers: int, kw: dict[str, Any]) -> SceneSpec:
+    """The scene of one accuracy cell: an interlocked load of rows, one parcel displaced."""
+    return SceneSpec(layers=layers, pattern="rows", interlocked=True, **kw)
+
+
+def accuracy(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: int) -> None:
+    print("\n## Accuracy (Fig. 14): the displaced parcel of the top layer")
+    print(f"paper: xy {PAPER['xy']}, rotations {PAPER['rotation']}, z {PAPER['z']}\n")
+    perturbations = accuracy_perturbations()
     print(
         "| layers | displacement | runs | found | OK | xy mean | xy p95 | yaw mean | yaw p95 | "
         "yaw ≤ 2° | yaw ≤ 5° | z mean | z max |"
@@ -107,7 +119,7 @@ def accuracy(runs: int, detector: Callable[[SimulatedScene], Detection], seed0: 
     k = 0
     for layers in (1, 2, 3):
         for label, kw in perturbations:
-            spec = SceneSpec(layers=layers, pattern="rows", interlocked=True, **kw)
+            spec = accuracy_spec(layers, kw)
             seeds = range(seed0 + k * runs, seed0 + (k + 1) * runs)
             k += 1
             errs, ok, found = [], 0, 0
@@ -239,14 +251,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=30, help="runs per table cell (paper: 30)")
     ap.add_argument("--part", choices=["accuracy", "verdicts", "runtime", "all"], default="all")
     ap.add_argument("--seed-base", type=int, default=BENCH_SEED_BASE)
+    ap.add_argument(
+        "--method",
+        choices=["edge", "paper"],
+        default="paper",
+        help="paper: the literal paper pipeline (default); edge: the sub-pixel one",
+    )
     args = ap.parse_args(argv)
-    params = DetectionParams()
+    params = replace(DetectionParams(), method=args.method)
 
     def detector(scene: SimulatedScene) -> Detection:
         return detect(scene.frame, scene.model, params)
 
     started = time.perf_counter()
-    print(f"# edge paper evaluation: {args.runs} runs per cell, seeds from {args.seed_base}")
+    print(
+        f"# edge paper evaluation: method {args.method}, {args.runs} runs per cell, "
+        f"seeds from {args.seed_base}"
+    )
     if args.part in ("accuracy", "all"):
         accuracy(args.runs, detector, args.seed_base)
     if args.part in ("verdicts", "all"):

@@ -21,10 +21,14 @@ from edge.errors import EdgeError
 # Sub-command modules, in the order ``edge --help`` lists them.
 COMMAND_MODULES = (
     "edge.cli.detection",
+    "edge.cli.calibration",
     "edge.cli.camera",
     "edge.cli.rfid",
     "edge.cli.models",
     "edge.cli.plc",
+    "edge.cli.service",
+    "edge.cli.cycles",
+    "edge.cli.health",
 )
 
 EXIT_ERROR = 2
