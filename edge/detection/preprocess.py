@@ -124,7 +124,7 @@ def preprocess(
         ), fail
 
     cam_points = frame.points().reshape(-1, 3) * 1000.0  # mm, camera frame
-    fit = _pinhole_fit(cam_points, valid.reshape(-1), rows, cols)
+    fit = pinhole_fit(cam_points, valid.reshape(-1), rows, cols)
     z_mm = np.where(valid, z_img * 1000.0, np.nan)
     if params.fill_passes:
         z_mm, filled = fill_holes(z_mm, valid, params)
@@ -371,7 +371,7 @@ def ground_transform(normal: FloatArray, offset: float) -> tuple[FloatArray, Flo
     return np.stack([ex, ey, normal]), origin
 
 
-def _pinhole_fit(
+def pinhole_fit(
     cam_points: FloatArray, valid: NDArray[np.bool_], rows: int, cols: int
 ) -> tuple[float, float, float, float]:
     """Least-squares pinhole model x/z = a*col + b, y/z = c*row + d from valid pixels."""
@@ -394,7 +394,7 @@ def pixel_rays(
 
     Valid pixels use their own measured direction; invalid ones (whose x, y
     mean nothing) get the direction of a pinhole model fitted to the valid
-    ones (``fit`` from :func:`_pinhole_fit`).
+    ones (``fit`` from :func:`pinhole_fit`).
     """
     rays = np.where(valid[:, None], cam_points, _model_rays(fit, rows, cols))
     return rays / np.linalg.norm(rays, axis=1, keepdims=True)

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from edge.detection.preprocess import pinhole_fit
 from edge.frame import Frame
 from edge.geometry import FloatArray, rect_corners
 from edge.model import PalletModel
@@ -54,9 +55,8 @@ def fit_pinhole(frame: Frame) -> Pinhole | None:
     rows, cols = np.nonzero(valid)
     if rows.size < MIN_FIT_PIXELS or np.ptp(rows) == 0 or np.ptp(cols) == 0:
         return None
-    z = frame.z[valid].astype(float)
-    a, b = np.polyfit(cols, frame.x[valid] / z, 1)
-    c, d = np.polyfit(rows, frame.y[valid] / z, 1)
+    points = np.stack([frame.x, frame.y, frame.z], axis=-1).reshape(-1, 3).astype(float)
+    a, b, c, d = pinhole_fit(points, valid.reshape(-1), *frame.shape)
     if abs(a) < 1e-12 or abs(c) < 1e-12:
         return None
     return Pinhole(float(a), float(b), float(c), float(d))
