@@ -129,12 +129,18 @@ class CellConfig:
 
     @property
     def state_path(self) -> Path:
-        return Path(self.state_dir or os.environ.get("STATE_DIRECTORY", "") or DEFAULT_STATE_DIR)
+        return Path(self.state_dir) if self.state_dir else default_state_dir()
 
     def in_state(self, path: str) -> Path:
         """``path`` as used: relative paths live in the state folder."""
         p = Path(path).expanduser()
         return p if p.is_absolute() else self.state_path / p
+
+
+def default_state_dir() -> Path:
+    """``$STATE_DIRECTORY`` (the first of systemd's ':'-joined list), else /var/lib/edge."""
+    state = os.environ.get("STATE_DIRECTORY", "")
+    return Path(state.split(":")[0]) if state else Path(DEFAULT_STATE_DIR)
 
 
 def parse_cell_config(data: Any, source: str) -> CellConfig:

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from datetime import UTC, datetime
 from pathlib import Path
 
+from edge.cellconfig import DEFAULT_STATE_DIR, default_state_dir
 from edge.cli.detection import summary
-from edge.journal import VERDICTS, CycleSummary, Journal, JournalEntry, entry_data
+from edge.journal import VERDICTS, CycleSummary, Journal, JournalConfig, JournalEntry, entry_data
 from edge.journal.record import first_reason
 
-DEFAULT_JOURNAL = Path("/var/lib/edge/journal.sqlite")
-JOURNAL_FILE = "journal.sqlite"
+DEFAULT_JOURNAL = Path(DEFAULT_STATE_DIR) / JournalConfig().path
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -65,11 +64,7 @@ def journal_path_from_args(args: argparse.Namespace) -> Path:
 
         config = load_cell_config(args.config)
         return config.in_state(config.journal.path)
-    state = os.environ.get("STATE_DIRECTORY", "")
-    if state:
-        # systemd joins several StateDirectory= entries with ':'; the service's is the first
-        return Path(state.split(":")[0]) / JOURNAL_FILE
-    return DEFAULT_JOURNAL
+    return default_state_dir() / JournalConfig().path
 
 
 def cmd_list(args: argparse.Namespace) -> int:
