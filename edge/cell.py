@@ -283,19 +283,13 @@ class Cell:
     def health(self) -> dict[str, Any]:
         """The health endpoint's JSON."""
         now = self.clock()
-        stalled = self.progress.stalled()
-        cycle = self.components["cycle"]
-        if stalled:
-            cycle.set("down", stalled)
-        elif cycle.state == "down":
-            cycle.set("ok", "making progress again")
         components = {n: c.to_dict(now) for n, c in self.components.items()}
-        healthy = all(c.state in ("ok", "degraded") for c in self.components.values())
+        stalled = self.progress.stalled()  # read here, not stored: any thread may ask
+        if stalled:
+            components["cycle"].update(state="down", detail=stalled)
         if self.journal is None:
             components["journal"]["state"] = "disabled"
-            healthy = all(
-                c.state in ("ok", "degraded") for n, c in self.components.items() if n != "journal"
-            )
+        healthy = all(c["state"] in ("ok", "degraded", "disabled") for c in components.values())
         last = self.last_cycle
         return {
             "healthy": healthy,

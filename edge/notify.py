@@ -37,7 +37,6 @@ class Notifier:
         enabled = usec.isdigit() and int(usec) > 0 and (not pid or pid == str(os.getpid()))
         # systemd's advice: ping at half the timeout or more often.
         self.watchdog_period_s: float | None = int(usec) / 2e6 if enabled else None
-        self.sent: list[str] = []  # fields sent, for the log and tests of this process
 
     @property
     def enabled(self) -> bool:
@@ -78,8 +77,6 @@ class Notifier:
             return False
         if ok and fields[0] != "WATCHDOG=1":
             logger.debug("notified %s", message.replace("\n", " "))
-        self.sent.extend(fields)
-        del self.sent[:-100]
         return ok
 
 
