@@ -62,7 +62,7 @@ class Service:
         status_due = 0.0
         while not self.stop.wait(period / 2):
             reason = self.cell.progress.stalled()
-            if reason != self.stalled:
+            if bool(reason) != bool(self.stalled):  # log the change, not every look
                 if reason:
                     logger.error("cycle stalled: %s; heartbeat and watchdog held", reason)
                 else:

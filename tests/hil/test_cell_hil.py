@@ -66,7 +66,8 @@ def test_pallets_go_through_with_faults_and_a_stall(tmp_path: Path) -> None:
             # RFID garbage while the second pallet is read.
             rig.wait_until(lambda: len(rig.world.history) >= 2, 30, "the second pallet")
             rig.reader.faults = Faults(garbage=True)
-            time.sleep(1.0)
+            jobs = len(robot.jobs)
+            rig.wait_until(lambda: len(robot.jobs) >= jobs + 2, 30, "two requests with garbage")
             rig.reader.faults = Faults()
             # The robot's PLC drops off the network for longer than the peer timeout.
             rig.wait_until(lambda: len(rig.world.history) >= 3, 30, "the third pallet")
@@ -119,8 +120,8 @@ def test_pallets_go_through_with_faults_and_a_stall(tmp_path: Path) -> None:
                 assert journal[job] == verdict_names[verdict], job
         cell_answers = {j for j, v in answered.items() if v in (1, 2)}
         assert cell_answers <= set(journal), cell_answers - set(journal)
-        # The injected faults were seen, said and survived.
-        assert "RFID" in log or "rfid" in log
+        # The camera drop really happened (and was survived: the pallets above ended right).
+        assert "connection closed by the camera" in log
 
 
 def journal_rows(state: Path) -> list[tuple[int, str]]:
