@@ -75,7 +75,7 @@ class DemoWorld:
         unknown = [s for s in scenarios if s not in SCENARIOS]
         if unknown or not scenarios:
             raise ValueError(
-                f"demo pallets: unknown scenario(s) {unknown}; choose from {SCENARIOS}"
+                f"demo.pallets: unknown scenario(s) {unknown}; choose from {SCENARIOS}"
             )
         self.scenarios = tuple(scenarios)
         self.seed = seed

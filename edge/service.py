@@ -29,7 +29,7 @@ from edge.calibration import load_calibration
 from edge.camera import CameraEmulator, make_camera
 from edge.cell import Cell
 from edge.cellconfig import CellConfig
-from edge.errors import EdgeError
+from edge.errors import ConfigError, EdgeError
 from edge.health import HealthServer, LastCycle, Metrics, reason_lines
 from edge.journal import Journal
 from edge.notify import Notifier
@@ -192,13 +192,16 @@ def start_demo(
     world_store = open_store(config.store)
     closers.append(("demo store", world_store.close))
     tags = TagField()
-    world = DemoWorld(
-        config.demo.pallets,
-        seed=config.demo.seed,
-        layers=config.demo.layers,
-        store=world_store,
-        tags=tags,
-    )
+    try:
+        world = DemoWorld(
+            config.demo.pallets,
+            seed=config.demo.seed,
+            layers=config.demo.layers,
+            store=world_store,
+            tags=tags,
+        )
+    except ValueError as err:
+        raise ConfigError(f"{config.source}: {err}") from err
     reader = EmulatorServer(make_device(config.rfid.protocol, tags)).start()
     closers.append(("demo RFID reader", reader.close))
     camera = CameraEmulator(world.frame).start()
