@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from dataclasses import replace
+from types import SimpleNamespace
 from functools import cache
 
 import numpy as np
@@ -18,6 +19,7 @@ from edge.detection.subpixel.coverage import face_fraction
 from edge.detection.subpixel.faces import fit_faces
 from edge.detection.subpixel.levels import build_levels
 from edge.detection.subpixel.scan import Scan, scan_frame
+from edge.detection.subpixel.sight import sight_pairs
 from edge.model import visible_among
 from edge.result import Detection
 from edge.sim.loads import FAULTS, draw
@@ -129,28 +131,41 @@ def test_compiled_local_and_local_at_equal_numpy() -> None:
     np.testing.assert_allclose(one[0][:, 0], fast[1][0][:, 0], rtol=0, atol=1e-9)
 
 
-def test_compiled_blocked_rays_equal_numpy() -> None:
-    """Rays over boxes of every turn, some straight down (parallel to no slab, and to both)."""
+def test_compiled_sight_pairs_equal_numpy() -> None:
+    """Pixels under boxes of every turn, some rays straight down (parallel to no slab, and to
+    both), faces low and high: the same (face, pixel) pairs, in the same order."""
     rng = np.random.default_rng(6)
-    camera = np.array([30.0, -20.0, 3000.0])
-    dirs = np.column_stack([rng.normal(0, 0.25, (500, 2)), -np.ones(500)])
+    k_n, n = 600, 7
+    dirs = np.column_stack([rng.normal(0, 0.25, (k_n, 2)), -np.ones(k_n)])
     dirs[:50, :2] = 0.0  # straight down: a segment of length 0
     dirs[50:100, 0] = 0.0  # along y only
-    n = 7
+    camera = np.array([30.0, -20.0, 3000.0])
+    scan = SimpleNamespace(camera=camera, direction=dirs)
+    plane = 400.0
+    hit = camera[:2] + (plane - camera[2]) / dirs[:, 2:] * dirs[:, :2]
+    slope = dirs[:, :2] / dirs[:, 2:]
     half = rng.uniform(50, 300, (n, 2))
     half[0] = 1.0  # shrunk to nothing: blocks no ray
-    centers, yaws = rng.normal(0, 400, (n, 2)), rng.uniform(-3, 3, n)
+    centers, yaws = rng.normal(0, 300, (n, 2)), rng.uniform(-3, 3, n)
     yaws[1] = 0.0
     tops, bases = rng.uniform(600, 1500, n), rng.uniform(0, 500, n)
-    for face_top in (400.0, 900.0):
-        blockers = np.flatnonzero(tops > face_top + 1.0)
-        fast = kernel.blocked_rays(camera, dirs, face_top, blockers, half, bases, tops, centers, yaws)
-        with kernel.numpy_path():
-            slow = kernel.blocked_rays(
-                camera, dirs, face_top, blockers, half, bases, tops, centers, yaws
-            )
-        assert 50 < slow.sum() < 450  # some rays blocked, some not
-        np.testing.assert_array_equal(fast, slow)
+    tops[2] = tops[3] + 0.5  # within HIGHER_MM: does not hide it
+    solid = np.ones(n, dtype=bool)
+    solid[4] = False  # not there: hides nothing
+    which = np.array([5, 3, 0, 6, 2])
+    pixels = np.arange(k_n)
+    args = (hit, slope, pixels, which, tops[which] - plane, half, bases, tops, centers, yaws, solid)
+    fast = sight_pairs(scan, *args)  # type: ignore[arg-type]
+    with kernel.numpy_path():
+        slow = sight_pairs(scan, *args)  # type: ignore[arg-type]
+    assert 50 < slow.slot.size < which.size * k_n // 2  # some pairs, some rays blocked
+    assert len(set(slow.slot)) >= 3  # (face 0 is too small for any pixel)
+    np.testing.assert_array_equal(fast.slot, slow.slot)
+    np.testing.assert_array_equal(fast.index, slow.index)
+    np.testing.assert_allclose(fast.u, slow.u, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.v, slow.v, rtol=0, atol=1e-9)
+    hidden = sight_pairs(scan, *args[:-1], np.zeros(n, dtype=bool))  # type: ignore[arg-type]
+    assert hidden.slot.size > fast.slot.size  # nothing solid: no ray blocked
 
 
 def test_no_detection_compiles_anything() -> None:
@@ -160,7 +175,7 @@ def test_no_detection_compiles_anything() -> None:
 
     for scene, params in scenes():
         detect(scene.frame, scene.model, params)
-    names = ("gn_steps", "local", "local_at", "blocked_rays", "edge_candidates", "face_fraction")
+    names = ("gn_steps", "local", "local_at", "sight_pairs", "edge_candidates", "face_fraction")
     for name in names:
         assert len(getattr(kernels, name).signatures) == 1, name
 

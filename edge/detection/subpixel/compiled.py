@@ -252,50 +252,97 @@ def local_at(points, slopes, dh, center, cos_yaw, sin_yaw):  # type: ignore[no-u
     return u, v
 
 
-@numba.njit(cache=True)
-def blocked_rays(camera, dirs, lo, hi, center, half, cos_yaw, sin_yaw):  # type: ignore[no-untyped-def]
-    """:func:`edge.detection.shared.visibility.blocked_rays` for ``B`` blockers, ray by ray.
+@numba.njit(cache=True, inline="always")
+def _ray_over_box(camera, dx, dy, dz, lo, hi, cx, cy, hx, hy, c, s):  # type: ignore[no-untyped-def]
+    """Whether the ray along (dx, dy, dz) crosses the box's footprint between heights lo and hi.
 
-    ``lo``, ``hi`` (B,): the heights between which a ray passes over each blocker;
-    ``half`` (B, 2): its half sides, already shrunk; cos, sin of its yaw given.
+    ``hx``, ``hy``: the footprint's half sides, already shrunk; ``c``, ``s``: cos, sin of its yaw.
     """
-    k_n, b_n = dirs.shape[0], lo.shape[0]
-    out = np.zeros(k_n, dtype=np.bool_)
-    for k in range(k_n):
-        gz = min(dirs[k, 2], -1e-9)
-        for b in range(b_n):
-            if not (half[b, 0] > 0 and half[b, 1] > 0):
+    if not (hx > 0 and hy > 0):
+        return False
+    gz = min(dz, -1e-9)
+    t_hi = (hi - camera[2]) / gz
+    t_lo = (lo - camera[2]) / gz
+    ax = camera[0] + t_hi * dx - cx
+    ay = camera[1] + t_hi * dy - cy
+    bx = camera[0] + t_lo * dx - cx
+    by = camera[1] + t_lo * dy - cy
+    enter, leave = 0.0, 1.0
+    for axis in range(2):
+        if axis == 0:
+            p0 = c * ax + s * ay
+            p1 = c * bx + s * by
+            h = hx
+        else:
+            p0 = -s * ax + c * ay
+            p1 = -s * bx + c * by
+            h = hy
+        d = p1 - p0
+        if d == 0:
+            if abs(p0) <= h:
+                continue  # inside this slab all along
+            return False  # never inside it
+        t1 = (-h - p0) / d
+        t2 = (h - p0) / d
+        enter = max(enter, min(t1, t2))
+        leave = min(leave, max(t1, t2))
+    return enter <= leave
+
+
+@numba.njit(cache=True, nogil=True)
+def sight_pairs(
+    hit, slope, dirs, which, dh, solid, half, bases, tops, centers, cos_yaw, sin_yaw, camera,
+    shrink, higher,
+):  # type: ignore[no-untyped-def]  # fmt: skip
+    """:func:`~.sight.sight_pairs` in one pass: face by face, pixel by pixel.
+
+    ``hit``, ``slope`` (K, 2), ``dirs`` (K, 3): the pixels; ``which`` (F,) the faces and
+    ``dh`` (F,) their heights above the pixels' plane; ``solid`` (n,) the parcels that may
+    hide a face; ``half``, ``bases``, ``tops``, ``centers``, cos, sin: every parcel's box.
+    Returns (slot, index, u, v) of the pairs.
+    """
+    k_n, f_n, n = hit.shape[0], which.size, tops.size
+    cap = k_n * f_n
+    slot = np.empty(cap, dtype=np.intp)
+    index = np.empty(cap, dtype=np.intp)
+    out_u = np.empty(cap)
+    out_v = np.empty(cap)
+    blockers = np.empty(n, dtype=np.intp)
+    m = 0
+    for f in range(f_n):
+        i = which[f]
+        top = tops[i]
+        n_b = 0
+        for b in range(n):
+            if solid[b] and tops[b] > top + higher:
+                blockers[n_b] = b
+                n_b += 1
+        c, s = cos_yaw[i], sin_yaw[i]
+        for k in range(k_n):
+            dx = hit[k, 0] + slope[k, 0] * dh[f] - centers[i, 0]
+            dy = hit[k, 1] + slope[k, 1] * dh[f] - centers[i, 1]
+            u = c * dx + s * dy
+            v = -s * dx + c * dy
+            if not (abs(u) <= half[i, 0] and abs(v) <= half[i, 1]):
                 continue
-            t_hi = (hi[b] - camera[2]) / gz
-            t_lo = (lo[b] - camera[2]) / gz
-            ax = camera[0] + t_hi * dirs[k, 0] - center[b, 0]
-            ay = camera[1] + t_hi * dirs[k, 1] - center[b, 1]
-            bx = camera[0] + t_lo * dirs[k, 0] - center[b, 0]
-            by = camera[1] + t_lo * dirs[k, 1] - center[b, 1]
-            c, s = cos_yaw[b], sin_yaw[b]
-            enter, leave = 0.0, 1.0
-            for axis in range(2):
-                if axis == 0:
-                    p0 = c * ax + s * ay
-                    p1 = c * bx + s * by
-                else:
-                    p0 = -s * ax + c * ay
-                    p1 = -s * bx + c * by
-                d = p1 - p0
-                h = half[b, axis]
-                if d == 0:
-                    if abs(p0) <= h:
-                        continue  # inside this slab all along
-                    enter, leave = 1.0, 0.0  # never inside it
+            hidden = False
+            for j in range(n_b):
+                b = blockers[j]
+                if _ray_over_box(
+                    camera, dirs[k, 0], dirs[k, 1], dirs[k, 2], max(bases[b], top), tops[b],
+                    centers[b, 0], centers[b, 1], half[b, 0] - shrink, half[b, 1] - shrink,
+                    cos_yaw[b], sin_yaw[b],
+                ):  # fmt: skip
+                    hidden = True
                     break
-                t1 = (-h - p0) / d
-                t2 = (h - p0) / d
-                enter = max(enter, min(t1, t2))
-                leave = min(leave, max(t1, t2))
-            if enter <= leave:
-                out[k] = True
-                break
-    return out
+            if hidden:
+                continue
+            slot[m] = f
+            index[m] = k
+            out_u[m] = u
+            out_v[m] = v
+            m += 1
+    return slot[:m], index[:m], out_u[:m], out_v[:m]
 
 
 @numba.njit(cache=True)

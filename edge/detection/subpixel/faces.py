@@ -27,7 +27,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from edge.detection.params import RefineParams
-from edge.detection.shared.visibility import blockers_of
 from edge.detection.subpixel import kernel
 from edge.detection.subpixel.gauss_newton import (
     EdgeRows,
@@ -44,6 +43,7 @@ from edge.detection.subpixel.gauss_newton import (
 )
 from edge.detection.subpixel.levels import Faces, Level
 from edge.detection.subpixel.scan import Scan
+from edge.detection.subpixel.sight import sight_pairs
 from edge.detection.subpixel.walls import MIN_SHADOW_MM, in_wall_band, wall_points, wall_shadows
 from edge.geometry import FloatArray
 
@@ -355,27 +355,22 @@ def _visible_parts(
     part is made of those too, less the ones a higher box hides.
     """
     region = np.flatnonzero(lv.region_usable)
-    hit0, slope = lv.region_hit[region], lv.region_slope[region]
+    hit0, slope, pixels = lv.region_hit[region], lv.region_slope[region], lv.region[region]
     dh = faces.height[which] - lv.height
-    u, v = kernel.local_at(hit0, slope, dh, centers[which], yaws[which])
-    inside = (np.abs(u) <= faces.half[which, 0]) & (np.abs(v) <= faces.half[which, 1])
-    out = []
-    for k, i in enumerate(which):
-        sel = np.flatnonzero(inside[:, k])
-        blockers = blockers_of(int(i), present, faces.height)
-        if sel.size and blockers.size:
-            blocked = kernel.blocked_rays(
-                scan.camera, scan.direction[lv.region[region[sel]]], float(faces.height[i]),
-                blockers, faces.half, faces.base, faces.height, centers, yaws,
-            )  # fmt: skip
-            sel = sel[~blocked]
-        if sel.size == 0:
-            out.append((centers[i], 0.0))
-            continue
-        hit = hit0[sel] + (faces.height[i] - lv.height) * slope[sel]
-        area = scan.areas(lv.region[region[sel]], np.full(sel.size, faces.height[i]))
-        out.append(((area @ hit) / area.sum(), float(area.sum())))
-    return out
+    pairs = sight_pairs(
+        scan, hit0, slope, pixels, which, dh, faces.half, faces.base, faces.height, centers,
+        yaws, present,
+    )  # fmt: skip
+    k, sel = pairs.slot, pairs.index
+    hit = hit0[sel] + dh[k][:, None] * slope[sel]
+    area = scan.areas(pixels[sel], faces.height[which][k])
+    n = len(which)
+    mass = np.bincount(k, weights=area, minlength=n)
+    at = np.stack([np.bincount(k, weights=area * hit[:, d], minlength=n) for d in (0, 1)], 1)
+    return [
+        ((at[f] / mass[f], float(mass[f])) if mass[f] > 0 else (centers[i], 0.0))
+        for f, i in enumerate(which)
+    ]
 
 
 def _owned_pixels(

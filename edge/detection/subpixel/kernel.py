@@ -130,33 +130,6 @@ def local_at(
     return u, v
 
 
-def blocked_rays(
-    camera: FloatArray,
-    dirs: FloatArray,
-    face_top: float,
-    blockers: NDArray[np.intp],
-    half: FloatArray,
-    bases: FloatArray,
-    tops: FloatArray,
-    centers: FloatArray,
-    yaws: FloatArray,
-) -> NDArray[np.bool_]:
-    """:func:`edge.detection.shared.visibility.blocked_rays`, compiled once loaded."""
-    if _compiled is None or _forced_numpy or blockers.size == 0 or len(dirs) == 0:
-        return visibility.blocked_rays(
-            camera, dirs, face_top, blockers, half, bases, tops, centers, yaws
-        )
-    hi = tops[blockers]
-    lo = np.maximum(bases[blockers], face_top)
-    shrunk = half[blockers] - visibility.OCCLUSION_SHRINK_MM
-    c, s = np.cos(yaws[blockers]), np.sin(yaws[blockers])
-    blocked: NDArray[np.bool_] = _compiled.blocked_rays(
-        floats(camera), floats(dirs), floats(lo), floats(hi), floats(centers[blockers]),
-        floats(shrunk), floats(c), floats(s),
-    )  # fmt: skip
-    return blocked
-
-
 def floats(a: Any) -> FloatArray:
     """``a`` as the kernels take it: contiguous, writable float64 (one compiled type each)."""
     out = np.ascontiguousarray(a, dtype=float)
@@ -198,5 +171,7 @@ def _warm(compiled: Any) -> None:
     )  # fmt: skip
     compiled.edge_candidates(two, two, half, np.ones(1, dtype=np.bool_), np.zeros((1, 4)),
                              10.0, 10.0, 10.0, 2.0)  # fmt: skip
-    compiled.blocked_rays(np.array([0.0, 0.0, 3000.0]), np.array([[0.0, 0.0, -1.0]]), f, f + 1.0,
-                          two, half, f + 1.0, f)  # fmt: skip
+    compiled.sight_pairs(
+        two, two, np.array([[0.0, 0.0, -1.0]]), i, f, yes, half, f, f + 1.0, two, f + 1.0, f,
+        np.array([0.0, 0.0, 3000.0]), 2.0, 1.0,
+    )  # fmt: skip

@@ -16,11 +16,10 @@ from numpy.typing import NDArray
 from edge.detection.params import DetectionParams
 from edge.detection.shared.geometry import ModelGeometry
 from edge.detection.shared.verdict import Presence
-from edge.detection.shared.visibility import blockers_of
-from edge.detection.subpixel import kernel
 from edge.detection.subpixel.levels import Faces, Level
 from edge.detection.subpixel.rim import rim_heights
 from edge.detection.subpixel.scan import Scan
+from edge.detection.subpixel.sight import sight_pairs
 from edge.geometry import FloatArray
 
 
@@ -39,60 +38,48 @@ def presence(
     """Eq. 18 for the faces ``which`` at their poses; ``initial``: the lenient first test."""
     phi_c = params.coarse.phi_c_mm
     n = len(which)
-    support = np.zeros(n, dtype=int)
+    support = np.zeros(n)
     expected = np.zeros(n, dtype=int)
     covered = np.zeros(n, dtype=int)
-    slot = {int(i): k for k, i in enumerate(which)}
-    seen: list[tuple[int, FloatArray, FloatArray, NDArray[np.intp]]] = []  # (slot, u, v, pixels)
+    seen: list[tuple[NDArray[np.intp], FloatArray, FloatArray, NDArray[np.intp]]] = []
     for li, lv in enumerate(levels):
-        mine = which[faces.level[which] == li]
-        if mine.size == 0:
+        here = np.flatnonzero(faces.level[which] == li)  # slots of this level's faces
+        if here.size == 0:
             continue
-        dh = faces.offset(mine, levels)
-        u, v = kernel.local_at(lv.region_hit, lv.region_slope, dh, centers[mine], yaws[mine])
-        inside = (np.abs(u) <= geom.half[mine, 0]) & (np.abs(v) <= geom.half[mine, 1])
-        for m, i in enumerate(mine):
-            sel = np.flatnonzero(inside[:, m])
-            blockers = blockers_of(int(i), occluders, faces.height)
-            if sel.size and blockers.size:
-                pix = lv.region[sel]
-                blocked = kernel.blocked_rays(
-                    scan.camera, scan.direction[pix], float(faces.height[i]), blockers,
-                    faces.half, faces.base, faces.height, centers, yaws,
-                )  # fmt: skip
-                sel = sel[~blocked]
-            k = slot[int(i)]
-            top = faces.height[i]
-            pix = lv.region[sel]
-            # A pixel that sees something above the face, not mixed with it, may be a cover;
-            # one that only mixes with something higher beside the face says nothing.
-            cover = (scan.height[pix] > top + phi_c) & ~scan.flying[pix]
-            sel = sel[lv.region_usable[sel] | cover]
-            z = scan.height[lv.region[sel]]
-            expected[k] = z.size
-            covered[k] = int(cover.sum())
-            support[k] = int(round(float(lv.region_fraction[sel].sum())))
-            face = (np.abs(z - top) <= phi_c) & ~scan.flying[lv.region[sel]]
-            on = sel[face]
-            seen.append((k, u[on, m], v[on, m], lv.region[on]))
+        mine = which[here]
+        pairs = sight_pairs(
+            scan, lv.region_hit, lv.region_slope, lv.region, mine, faces.offset(mine, levels),
+            faces.half, faces.base, faces.height, centers, yaws, occluders,
+        )  # fmt: skip
+        k, sel = here[pairs.slot], pairs.index
+        top = faces.height[mine][pairs.slot]
+        pix = lv.region[sel]
+        # A pixel that sees something above the face, not mixed with it, may be a cover;
+        # one that only mixes with something higher beside the face says nothing.
+        cover = (scan.height[pix] > top + phi_c) & ~scan.flying[pix]
+        keep = lv.region_usable[sel] | cover
+        k, sel, pix, top, u, v = k[keep], sel[keep], pix[keep], top[keep], pairs.u[keep], pairs.v[keep]
+        expected += np.bincount(k, minlength=n)
+        covered += np.bincount(k[cover[keep]], minlength=n)
+        support += np.bincount(k, weights=lv.region_fraction[sel], minlength=n)
+        face = (np.abs(scan.height[pix] - top) <= phi_c) & ~scan.flying[pix]
+        seen.append((k[face], u[face], v[face], pix[face]))
     height = _heights(scan, seen, geom.half[which], n)
     phi_a = params.fine.phi_a_initial if initial else params.fine.phi_a
     return Presence.decide(
-        support, expected, covered, height, phi_a, params.fine.min_expected_pixels
-    )
+        np.round(support).astype(int), expected, covered, height, phi_a,
+        params.fine.min_expected_pixels,
+    )  # fmt: skip
 
 
 def _heights(
     scan: Scan,
-    seen: list[tuple[int, FloatArray, FloatArray, NDArray[np.intp]]],
+    seen: list[tuple[NDArray[np.intp], FloatArray, FloatArray, NDArray[np.intp]]],
     half: FloatArray,
     n: int,
 ) -> FloatArray:
-    """Every face's rim height from the pixels that see it (``seen``: slot, u, v, pixels)."""
+    """Every face's rim height from the pixels that see it (``seen``: slots, u, v, pixels)."""
     if not seen:
         return np.full(n, np.nan)
-    group = np.concatenate([np.full(len(p), k, dtype=np.intp) for k, _, _, p in seen])
-    u = np.concatenate([s[1] for s in seen])
-    v = np.concatenate([s[2] for s in seen])
-    pixels = np.concatenate([s[3] for s in seen])
+    group, u, v, pixels = (np.concatenate(column) for column in zip(*seen, strict=True))
     return rim_heights(group, n, u, v, scan.height[pixels], scan.sigma[pixels], half)
