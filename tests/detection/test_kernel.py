@@ -5,8 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 from dataclasses import replace
-from types import SimpleNamespace
 from functools import cache
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -123,7 +123,10 @@ def test_compiled_local_and_local_at_equal_numpy() -> None:
     dh, centers, yaws = rng.normal(0, 100, 6), rng.normal(0, 400, (6, 2)), rng.uniform(-3, 3, 6)
     fast = kernel.local_at(points, slopes, dh, centers, yaws), kernel.local(points, centers, yaws)
     with kernel.numpy_path():
-        slow = kernel.local_at(points, slopes, dh, centers, yaws), kernel.local(points, centers, yaws)
+        slow = (
+            kernel.local_at(points, slopes, dh, centers, yaws),
+            kernel.local(points, centers, yaws),
+        )
     assert slow[0][0] is not fast[0][0]
     np.testing.assert_allclose(fast[0], slow[0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast[1], slow[1], rtol=0, atol=1e-9)

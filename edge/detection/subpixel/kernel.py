@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from edge.detection.shared import geometry, visibility
+from edge.detection.shared import geometry
 from edge.geometry import FloatArray
 
 logger = logging.getLogger(__name__)

@@ -58,7 +58,8 @@ def presence(
         # one that only mixes with something higher beside the face says nothing.
         cover = (scan.height[pix] > top + phi_c) & ~scan.flying[pix]
         keep = lv.region_usable[sel] | cover
-        k, sel, pix, top, u, v = k[keep], sel[keep], pix[keep], top[keep], pairs.u[keep], pairs.v[keep]
+        k, sel, pix, top = k[keep], sel[keep], pix[keep], top[keep]
+        u, v = pairs.u[keep], pairs.v[keep]
         expected += np.bincount(k, minlength=n)
         covered += np.bincount(k[cover[keep]], minlength=n)
         support += np.bincount(k, weights=lv.region_fraction[sel], minlength=n)
