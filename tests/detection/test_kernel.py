@@ -10,6 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from scipy.signal import fftconvolve
 
 from edge.detection import DEFAULT_PARAMS, DetectionParams, detect
 from edge.detection.shared.geometry import ModelGeometry, nominal_pose, place
@@ -18,8 +19,10 @@ from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
 from edge.detection.subpixel.faces import fit_faces
 from edge.detection.subpixel.levels import build_levels
+from edge.detection.subpixel.load import CELL_MM, _observed, _raster
 from edge.detection.subpixel.scan import Scan, scan_frame
 from edge.detection.subpixel.sight import sight_pairs
+from edge.geometry import rect_corners
 from edge.model import visible_among
 from edge.result import Detection
 from edge.sim.loads import FAULTS, draw
@@ -171,6 +174,40 @@ def test_compiled_sight_pairs_equal_numpy() -> None:
     assert hidden.slot.size > fast.slot.size  # nothing solid: no ray blocked
 
 
+def test_compiled_level_score_equals_the_fft_correlation() -> None:
+    """Every level of the load-space scenes, the faces turned and shifted off their pixels:
+    the compiled raster, binning and run sums against _raster, _observed and fftconvolve."""
+    from edge.detection.subpixel import compiled as kernels  # noqa: PLC0415
+
+    rng = np.random.default_rng(9)
+    checked = 0
+    for scene, _ in scenes():
+        _, levels, faces, centers, yaws, seen = fit_inputs(scene)
+        for li, lv in enumerate(levels):
+            mine = np.flatnonzero(seen & (faces.level == li))
+            if mine.size == 0 or not lv.on_face.any():
+                continue
+            c = centers[mine] + rng.normal(0, 60, 2)
+            y = yaws[mine] + rng.normal(0, 0.2)
+            corners = rect_corners(c, 2 * faces.half[mine], y).reshape(-1, 2)
+            lo = corners.min(axis=0)
+            shape = np.ceil((corners.max(axis=0) - lo) / CELL_MM).astype(int) + 1
+            margin = 15
+            template = _raster(c, faces.half[mine], y, lo, shape)
+            observed = _observed(lv, lo - margin * CELL_MM, shape + 2 * margin)
+            slow = fftconvolve(observed, template[::-1, ::-1], mode="valid")
+            fast, covered, cells = kernels.level_score(
+                c, faces.half[mine].copy(), y, lo, int(shape[0]), int(shape[1]),
+                lv.hit[lv.on_face], lv.area[lv.on_face], margin, CELL_MM,
+            )  # fmt: skip
+            assert cells == template.sum() > 0
+            assert covered == pytest.approx(observed.sum(), rel=1e-12)
+            assert slow.max() > 0.5 * covered  # the faces lie over many of their pixels
+            np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-6 * slow.max())
+            checked += 1
+    assert checked >= 10
+
+
 def test_no_detection_compiles_anything() -> None:
     """Every kernel keeps the one compiled type that load() made: a cycle that met another
     (a read-only or strided array) would pay for compiling it."""
@@ -178,7 +215,15 @@ def test_no_detection_compiles_anything() -> None:
 
     for scene, params in scenes():
         detect(scene.frame, scene.model, params)
-    names = ("gn_steps", "local", "local_at", "sight_pairs", "edge_candidates", "face_fraction")
+    names = (
+        "gn_steps",
+        "local",
+        "local_at",
+        "sight_pairs",
+        "level_score",
+        "edge_candidates",
+        "face_fraction",
+    )
     for name in names:
         assert len(getattr(kernels, name).signatures) == 1, name
 

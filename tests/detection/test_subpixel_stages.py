@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import replace
 
 import numpy as np
@@ -11,6 +12,7 @@ from hand import BROWN, Change, grid, hand_load
 from edge.detection import DEFAULT_PARAMS, detect
 from edge.detection.shared.geometry import LoadPose, ModelGeometry, nominal_pose, place
 from edge.detection.shared.visibility import discard_above_cloud
+from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
 from edge.detection.subpixel.faces import _holds_more
 from edge.detection.subpixel.gauss_newton import (
@@ -94,6 +96,24 @@ def test_a_missing_parcel_does_not_pull_the_loads_shift() -> None:
     pose = load_translation(levels, faces, geom, seen, nominal, P)
     pallet, _ = place(geom, pose.as_array()[None], geom.pallet_center[None])
     assert np.hypot(*(pallet[0, 0] - [120.0, 90.0])) < 30.0  # a 20 mm grid, then the edges
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_of_equally_good_shifts_the_load_takes_the_least(compiled: bool) -> None:
+    """A face seen smaller than the model's lies wholly inside it for a plateau of shifts:
+    the search keeps the load where it starts, not wherever rounding puts the peak."""
+    parcels = grid((600.0, 500.0, 260.0), 1, 1)
+    scene = hand_load(parcels, 8, {"A1": Change(size=(400.0, 300.0, 260.0))}, placement=(0, 0, 0))
+    sc = scan_of(scene)
+    geom, kept, seen, nominal, (levels, faces) = levels_of(scene, sc)
+    assert kernel.load()
+    with contextlib.nullcontext() if compiled else kernel.numpy_path():
+        pose = load_translation(levels, faces, geom, seen, nominal, P)
+    assert (pose.x, pose.y) == (nominal.x, nominal.y)
+    shifted = LoadPose(nominal.x + 60.0, nominal.y - 40.0, nominal.yaw)  # on the plateau too
+    with contextlib.nullcontext() if compiled else kernel.numpy_path():
+        pose = load_translation(levels, faces, geom, seen, shifted, P)
+    assert (pose.x, pose.y) == (shifted.x, shifted.y)
 
 
 def test_a_bare_pallet_is_placed_by_its_deck() -> None:

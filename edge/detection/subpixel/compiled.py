@@ -507,3 +507,62 @@ def local(points, center, cos_yaw, sin_yaw):  # type: ignore[no-untyped-def]
             u[k, f] = c * dx + s * dy
             v[k, f] = -s * dx + c * dy
     return u, v
+
+
+@numba.njit(cache=True, nogil=True)
+def level_score(centers, half, yaws, lo, n0, n1, hit, area, margin, cell):  # type: ignore[no-untyped-def]
+    """One level's term of :func:`~.load.load_translation`: faces drawn, pixels binned, correlated.
+
+    The faces are drawn as :func:`~.load._raster` draws them and the pixels binned as
+    :func:`~.load._observed` bins them; the correlation (``fftconvolve`` of the observed
+    grid with the flipped template, 'valid') is summed along the template's runs of
+    cells with row-wise prefix sums (the same to rounding). Returns the (2 margin + 1)²
+    scores, the binned area and the template's cell count.
+    """
+    template = np.zeros((n0, n1))
+    for f in range(centers.shape[0]):
+        cx, cy, h0, h1 = centers[f, 0], centers[f, 1], half[f, 0], half[f, 1]
+        c, s = math.cos(yaws[f]), math.sin(yaws[f])
+        ext0 = abs(c) * h0 + abs(s) * h1  # the face's bounding box: half extents
+        ext1 = abs(s) * h0 + abs(c) * h1
+        a0 = min(max(int(math.floor((cx - ext0 - lo[0]) / cell)), 0), n0)
+        b0 = min(max(int(math.ceil((cx + ext0 - lo[0]) / cell)) + 1, 0), n0)
+        a1 = min(max(int(math.floor((cy - ext1 - lo[1]) / cell)), 0), n1)
+        b1 = min(max(int(math.ceil((cy + ext1 - lo[1]) / cell)) + 1, 0), n1)
+        for ix in range(a0, b0):
+            gx = lo[0] + (ix + 0.5) * cell - cx
+            for iy in range(a1, b1):
+                gy = lo[1] + (iy + 0.5) * cell - cy
+                if abs(c * gx + s * gy) <= h0 and abs(-s * gx + c * gy) <= h1:
+                    template[ix, iy] = 1.0
+    m0, m1 = n0 + 2 * margin, n1 + 2 * margin
+    o0, o1 = lo[0] - margin * cell, lo[1] - margin * cell
+    observed = np.zeros((m0, m1 + 1))  # column 0 of the prefix sums below is 0
+    covered = 0.0
+    for k in range(hit.shape[0]):
+        i = int(math.floor((hit[k, 0] - o0) / cell))
+        j = int(math.floor((hit[k, 1] - o1) / cell))
+        if 0 <= i < m0 and 0 <= j < m1:
+            observed[i, j + 1] += area[k]
+            covered += area[k]
+    for i in range(m0):  # prefix sums along each row
+        for j in range(1, m1 + 1):
+            observed[i, j] += observed[i, j - 1]
+    side = 2 * margin + 1
+    score = np.zeros((side, side))
+    cells = 0.0
+    for a in range(n0):
+        b = 0
+        while b < n1:
+            if template[a, b] == 0.0:
+                b += 1
+                continue
+            start = b
+            while b < n1 and template[a, b] != 0.0:
+                b += 1
+            cells += b - start
+            for i in range(side):
+                row = observed[i + a]
+                for j in range(side):
+                    score[i, j] += row[j + b] - row[j + start]
+    return score, covered, cells

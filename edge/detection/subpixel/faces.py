@@ -435,8 +435,9 @@ def _face_moments(
         center = center + (mean - seen_at)
     if max(hu, hv) < SQUARE_RATIO * min(hu, hv):
         return center, yaw  # nearly square: the axes say nothing
-    ev = np.linalg.eigvalsh(np.array([[cxx, cxy], [cxy, cyy]]))
-    if ev[1] < ROUND_RATIO * ev[0]:
+    # The eigenvalues of [[cxx, cxy], [cxy, cyy]] (closed form: eigvalsh costs 70 us here).
+    mid, spread = (cxx + cyy) / 2, np.hypot((cxx - cyy) / 2, cxy)
+    if mid + spread < ROUND_RATIO * (mid - spread):
         return center, yaw
     axis = 0.5 * np.arctan2(2 * cxy, cxx - cyy)  # the long axis
     axis += 0.0 if hu >= hv else np.pi / 2  # the face's own x axis

@@ -214,20 +214,35 @@ def load_translation(
     shape = np.ceil((corners.reshape(-1, 2).max(axis=0) - lo) / CELL_MM).astype(int) + 1
     margin = int(np.ceil(params.placement.search_mm / CELL_MM))
     score, covered, total = np.zeros((2 * margin + 1, 2 * margin + 1)), 0.0, 0.0
+    fast = kernel.compiled()
     for li, lv in enumerate(levels):
         mine = members[faces.level[members] == li]
         if mine.size == 0 or not lv.on_face.any():
             continue
-        template = _raster(centers[mine], geom.half[mine], yaws[mine], lo, shape)
-        observed = _observed(lv, lo - margin * CELL_MM, shape + 2 * margin)
-        score += fftconvolve(observed, template[::-1, ::-1], mode="valid")
-        covered += observed.sum()
-        total += template.sum() * CELL_MM**2
+        if fast is not None:
+            term, seen_area, cells = fast.level_score(
+                kernel.floats(centers[mine]), kernel.floats(geom.half[mine]),
+                kernel.floats(yaws[mine]), kernel.floats(lo), int(shape[0]), int(shape[1]),
+                kernel.floats(lv.hit[lv.on_face]), kernel.floats(lv.area[lv.on_face]), margin,
+                CELL_MM,
+            )  # fmt: skip
+        else:
+            template = _raster(centers[mine], geom.half[mine], yaws[mine], lo, shape)
+            observed = _observed(lv, lo - margin * CELL_MM, shape + 2 * margin)
+            term = fftconvolve(observed, template[::-1, ::-1], mode="valid")
+            seen_area, cells = observed.sum(), template.sum()
+        score += term
+        covered += seen_area
+        total += cells * CELL_MM**2
     if covered < MIN_TOP_SHARE * total:
         return start
     shift = (np.indices(score.shape).reshape(2, -1).T - margin) * CELL_MM
-    flat = np.where(np.hypot(*shift.T) <= params.placement.search_mm, score.reshape(-1), -np.inf)
-    dx, dy = shift[int(np.argmax(flat))]
+    distance = np.hypot(*shift.T)
+    # Scores to a thousandth of a mm², so that rounding never picks among equal ones; of
+    # equally good shifts (a plateau: faces larger than what is seen of them), the least.
+    flat = np.where(distance <= params.placement.search_mm, np.round(score.reshape(-1), 3), -np.inf)
+    best = np.flatnonzero(flat == flat.max())
+    dx, dy = shift[best[np.argmin(distance[best])]]
     return LoadPose(start.x + float(dx), start.y + float(dy), start.yaw)
 
 
