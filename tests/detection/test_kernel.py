@@ -208,6 +208,20 @@ def test_compiled_level_score_equals_the_fft_correlation() -> None:
     assert checked >= 10
 
 
+def test_compiled_scan_equals_numpy() -> None:
+    """Every pixel's labels, neighbourhood, extremes and step flags, bit for bit (with nans)."""
+    p = DEFAULT_PARAMS
+    for scene, _ in scenes():
+        fast, _ = scan_frame(scene.frame, p.preprocess, p.refine)
+        with kernel.numpy_path():
+            slow, _ = scan_frame(scene.frame, p.preprocess, p.refine)
+        assert isinstance(fast, Scan) and isinstance(slow, Scan)
+        assert 0 < slow.flying_count and slow.nb_step.any() and np.isnan(slow.nb_height).any()
+        for name in ("usable", "flying", "range_mm", "nb_height", "nb_amp", "low", "high",
+                     "amp_low", "amp_high", "nb_step", "sigma"):  # fmt: skip
+            np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), name)
+
+
 def test_no_detection_compiles_anything() -> None:
     """Every kernel keeps the one compiled type that load() made: a cycle that met another
     (a read-only or strided array) would pay for compiling it."""

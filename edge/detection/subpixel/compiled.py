@@ -566,3 +566,97 @@ def level_score(centers, half, yaws, lo, n0, n1, hit, area, margin, cell):  # ty
                 for j in range(side):
                     score[i, j] += row[j + b] - row[j + start]
     return score, covered, cells
+
+
+@numba.njit(cache=True, nogil=True)
+def neighbour_extremes(img):  # type: ignore[no-untyped-def]
+    """:func:`~.scan._neighbour_extremes`: the least and greatest of each pixel's eight
+    neighbours (nan ones and those beyond the border left out; nan if none), flat."""
+    rows, cols = img.shape
+    near = np.full(rows * cols, np.nan)
+    far = np.full(rows * cols, np.nan)
+    for r in range(rows):
+        for c in range(cols):
+            lo, hi = np.nan, np.nan
+            for dr in range(-1, 2):
+                for dc in range(-1, 2):
+                    rr, cc = r + dr, c + dc
+                    if (dr == 0 and dc == 0) or not (0 <= rr < rows and 0 <= cc < cols):
+                        continue
+                    x = img[rr, cc]
+                    if math.isnan(x):
+                        continue
+                    lo = x if math.isnan(lo) else min(lo, x)
+                    hi = x if math.isnan(hi) else max(hi, x)
+            near[r * cols + c] = lo
+            far[r * cols + c] = hi
+    return near, far
+
+
+@numba.njit(cache=True, nogil=True)
+def neighbourhood(height, amplitude):  # type: ignore[no-untyped-def]
+    """:func:`~.scan._neighbourhood` and :func:`~.scan._height_extremes` in one pass.
+
+    Returns (nb_height, nb_amp) (9, P), the pixel itself first, then its neighbours in
+    :data:`~.scan._OFFSETS`' order (nan height, amplitude 1 beyond the border), and the
+    lowest and highest height of each neighbourhood with their amplitudes (the first
+    such entry; entry 0 where all heights are nan).
+    """
+    rows, cols = height.shape
+    n = rows * cols
+    nb_h = np.empty((9, n))
+    nb_a = np.empty((9, n))
+    low = np.empty(n)
+    high = np.empty(n)
+    amp_low = np.empty(n)
+    amp_high = np.empty(n)
+    for r in range(rows):
+        for c in range(cols):
+            p = r * cols + c
+            nb_h[0, p] = height[r, c]
+            nb_a[0, p] = amplitude[r, c]
+            j = 1
+            for dr in range(-1, 2):
+                for dc in range(-1, 2):
+                    if dr == 0 and dc == 0:
+                        continue
+                    rr, cc = r + dr, c + dc
+                    if 0 <= rr < rows and 0 <= cc < cols:
+                        nb_h[j, p] = height[rr, cc]
+                        nb_a[j, p] = amplitude[rr, cc]
+                    else:
+                        nb_h[j, p] = np.nan
+                        nb_a[j, p] = 1.0
+                    j += 1
+            lo_j, hi_j = 0, 0
+            lo_v, hi_v = np.inf, -np.inf
+            for j in range(9):
+                x = nb_h[j, p]
+                if math.isnan(x):
+                    continue
+                if x < lo_v:
+                    lo_v, lo_j = x, j
+                if x > hi_v:
+                    hi_v, hi_j = x, j
+            low[p], amp_low[p] = nb_h[lo_j, p], nb_a[lo_j, p]
+            high[p], amp_high[p] = nb_h[hi_j, p], nb_a[hi_j, p]
+    return nb_h, nb_a, low, high, amp_low, amp_high
+
+
+@numba.njit(cache=True, nogil=True)
+def neighbour_flags(flags):  # type: ignore[no-untyped-def]
+    """:func:`~.scan._shifted` of a boolean image: (8, P) each pixel's neighbours' flags."""
+    rows, cols = flags.shape
+    out = np.zeros((8, rows * cols), dtype=np.bool_)
+    for r in range(rows):
+        for c in range(cols):
+            j = 0
+            for dr in range(-1, 2):
+                for dc in range(-1, 2):
+                    if dr == 0 and dc == 0:
+                        continue
+                    rr, cc = r + dr, c + dc
+                    if 0 <= rr < rows and 0 <= cc < cols:
+                        out[j, r * cols + c] = flags[rr, cc]
+                    j += 1
+    return out

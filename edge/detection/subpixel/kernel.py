@@ -171,6 +171,10 @@ def _warm(compiled: Any) -> None:
     )  # fmt: skip
     compiled.edge_candidates(two, two, half, np.ones(1, dtype=np.bool_), np.zeros((1, 4)),
                              10.0, 10.0, 10.0, 2.0)  # fmt: skip
+    img = np.zeros((2, 2))
+    compiled.neighbour_extremes(img)
+    compiled.neighbourhood(img, img)
+    compiled.neighbour_flags(img > 0)
     compiled.level_score(centers, half, yaws, np.zeros(2), 3, 3, two, f + 1.0, 1, 20.0)
     compiled.sight_pairs(
         two, two, np.array([[0.0, 0.0, -1.0]]), i, f, yes, half, f, f + 1.0, two, f + 1.0, f,

@@ -37,6 +37,7 @@ from edge.detection.shared.frame import (
     too_few_valid,
 )
 from edge.detection.shared.heights import NOISE_SIGMAS
+from edge.detection.subpixel import kernel
 from edge.frame import OVEREXPOSED, Frame
 from edge.geometry import FloatArray
 
@@ -245,15 +246,23 @@ def _ground_scan(
         else np.maximum(frame.amplitude.reshape(-1).astype(np.float64), MIN_AMPLITUDE)
     )
     solid = usable & ~flying
-    nb_height, nb_amp = _neighbourhood(
-        np.where(solid, height, np.nan).reshape(rows, cols), amplitude.reshape(rows, cols)
-    )
-    low, high, amp_low, amp_high = _height_extremes(nb_height, nb_amp)
+    solid_img = np.where(solid, height, np.nan).reshape(rows, cols)
+    fast = kernel.compiled()
+    if fast is not None:
+        nb_height, nb_amp, low, high, amp_low, amp_high = fast.neighbourhood(
+            solid_img, amplitude.reshape(rows, cols)
+        )
+    else:
+        nb_height, nb_amp = _neighbourhood(solid_img, amplitude.reshape(rows, cols))
+        low, high, amp_low, amp_high = _height_extremes(nb_height, nb_amp)
     sigma = range_noise(height, amplitude, solid)
     tol = np.maximum(params.face_tolerance_mm, NOISE_SIGMAS * sigma)
     with np.errstate(invalid="ignore"):
         step = solid & (high > height + tol) & (low < height - tol)
-    nb_step = _shifted(step.reshape(rows, cols), False).reshape(8, -1)
+    if fast is not None:
+        nb_step = fast.neighbour_flags(step.reshape(rows, cols))
+    else:
+        nb_step = _shifted(step.reshape(rows, cols), False).reshape(8, -1)
     direction = cam_dir @ rotation.T
     return Scan(
         shape=(rows, cols),
@@ -307,6 +316,11 @@ def _shifted(img: NDArray[Any], fill: float | bool) -> NDArray[Any]:
 
 def _neighbour_extremes(range_img: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Nearest and farthest neighbour distance of each pixel (nan without neighbours)."""
+    fast = kernel.compiled()
+    if fast is not None:
+        near: FloatArray
+        near, far = fast.neighbour_extremes(range_img)
+        return near, far
     nb = _shifted(range_img, np.nan)
     return np.fmin.reduce(nb, axis=0).reshape(-1), np.fmax.reduce(nb, axis=0).reshape(-1)
 
