@@ -216,7 +216,7 @@ def test_compiled_scan_equals_numpy() -> None:
         with kernel.numpy_path():
             slow, _ = scan_frame(scene.frame, p.preprocess, p.refine)
         assert isinstance(fast, Scan) and isinstance(slow, Scan)
-        assert 0 < slow.flying_count and slow.nb_step.any() and np.isnan(slow.nb_height).any()
+        assert slow.flying_count > 0 and slow.nb_step.any() and np.isnan(slow.nb_height).any()
         for name in ("usable", "flying", "range_mm", "nb_height", "nb_amp", "low", "high",
                      "amp_low", "amp_high", "nb_step", "sigma"):  # fmt: skip
             np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), name)
