@@ -222,6 +222,27 @@ def test_compiled_scan_equals_numpy() -> None:
             np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), name)
 
 
+def test_compiled_rays_and_footprints_equal_numpy() -> None:
+    """Scan's ray methods on every pixel (those without a point too), planes low and high."""
+    scene, _ = scenes()[0]
+    scan, *_ = fit_inputs(scene)
+    pixels = np.arange(scan.usable.size)
+    h = np.random.default_rng(4).uniform(-50, 1500, pixels.size)
+    calls = (
+        lambda: scan.plane_hits(pixels, h), lambda: scan.slopes(pixels),
+        lambda: scan.footprints(pixels, h), lambda: scan.areas(pixels, h),
+        lambda: scan.ranges_at(pixels, h),
+    )  # fmt: skip
+    for call in calls:
+        fast = call()
+        with kernel.numpy_path():
+            slow = call()
+        fast, slow = (r if isinstance(r, tuple) else (r,) for r in (fast, slow))
+        for a, b in zip(fast, slow, strict=True):
+            assert np.all(np.isfinite(b)) and np.ptp(b) > 0.1  # (slopes: tangents)
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9)
+
+
 def test_no_detection_compiles_anything() -> None:
     """Every kernel keeps the one compiled type that load() made: a cycle that met another
     (a read-only or strided array) would pay for compiling it."""

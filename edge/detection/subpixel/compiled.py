@@ -660,3 +660,50 @@ def neighbour_flags(flags):  # type: ignore[no-untyped-def]
                         out[j, r * cols + c] = flags[rr, cc]
                     j += 1
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def plane_hits(camera, direction, ray_length, pixels, h):  # type: ignore[no-untyped-def]
+    """:meth:`~.scan.Scan.plane_hits`: where the rays of ``pixels`` meet ``z = h`` (xy, range)."""
+    k_n = pixels.size
+    xy = np.empty((k_n, 2))
+    rng = np.empty(k_n)
+    for k in range(k_n):
+        p = pixels[k]
+        t = (h[k] - camera[2]) / min(direction[p, 2], -1e-9)
+        xy[k, 0] = camera[0] + t * direction[p, 0]
+        xy[k, 1] = camera[1] + t * direction[p, 1]
+        rng[k] = t * ray_length[p]
+    return xy, rng
+
+
+@numba.njit(cache=True, nogil=True)
+def slopes(direction, pixels):  # type: ignore[no-untyped-def]
+    """:meth:`~.scan.Scan.slopes`: how far the hits of ``pixels`` move per mm of height."""
+    out = np.empty((pixels.size, 2))
+    for k in range(pixels.size):
+        p = pixels[k]
+        gz = min(direction[p, 2], -1e-9)
+        out[k, 0] = direction[p, 0] / gz
+        out[k, 1] = direction[p, 1] / gz
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def footprints(camera_z, rotation, pitch, direction, pixels, h):  # type: ignore[no-untyped-def]
+    """:meth:`~.scan.Scan.footprints`: the footprint's sides (K, 2) each, at ``z = h``."""
+    k_n = pixels.size
+    e_col = np.empty((k_n, 2))
+    e_row = np.empty((k_n, 2))
+    for k in range(k_n):
+        p = pixels[k]
+        gz = min(direction[p, 2], -1e-9)
+        t = (h[k] - camera_z) / gz
+        for axis in range(2):
+            out = e_col if axis == 0 else e_row
+            c0 = rotation[0, axis] * pitch[axis]
+            c1 = rotation[1, axis] * pitch[axis]
+            c2 = rotation[2, axis] * pitch[axis]
+            out[k, 0] = t * (c0 - (c2 / gz) * direction[p, 0])
+            out[k, 1] = t * (c1 - (c2 / gz) * direction[p, 1])
+    return e_col, e_row

@@ -171,6 +171,10 @@ def _warm(compiled: Any) -> None:
     )  # fmt: skip
     compiled.edge_candidates(two, two, half, np.ones(1, dtype=np.bool_), np.zeros((1, 4)),
                              10.0, 10.0, 10.0, 2.0)  # fmt: skip
+    down = np.array([[0.0, 0.0, -1.0]])
+    compiled.plane_hits(np.array([0.0, 0.0, 3000.0]), down, f + 1.0, i, f)
+    compiled.slopes(down, i)
+    compiled.footprints(3000.0, np.eye(3), np.ones(2), down, i, f)
     img = np.zeros((2, 2))
     compiled.neighbour_extremes(img)
     compiled.neighbourhood(img, img)

@@ -110,6 +110,14 @@ class Scan:
 
         Returns ground xy (K, 2) and the distance from the optical centre (K,).
         """
+        fast = kernel.compiled()
+        if fast is not None:
+            xy: FloatArray
+            xy, rng = fast.plane_hits(
+                self.camera, self.direction, self.ray_length, kernel.ints(pixels),
+                kernel.floats(np.broadcast_to(h, pixels.shape)),
+            )  # fmt: skip
+            return xy, rng
         g = self.direction[pixels]
         t = (h - self.camera[2]) / np.minimum(g[:, 2], -1e-9)
         xy = self.camera[:2] + t[:, None] * g[:, :2]
@@ -122,6 +130,10 @@ class Scan:
 
     def slopes(self, pixels: NDArray[np.intp]) -> FloatArray:
         """How far (K, 2) the hits of ``pixels`` move per mm of plane height (ground xy)."""
+        fast = kernel.compiled()
+        if fast is not None:
+            out: FloatArray = fast.slopes(self.direction, kernel.ints(pixels))
+            return out
         g = self.direction[pixels]
         return g[:, :2] / np.minimum(g[:, 2], -1e-9)[:, None]
 
@@ -130,6 +142,14 @@ class Scan:
 
         A pixel sees the parallelogram ``hit ± e_col / 2 ± e_row / 2`` of the plane.
         """
+        fast = kernel.compiled()
+        if fast is not None:
+            e_col: FloatArray
+            e_col, e_row = fast.footprints(
+                float(self.camera[2]), self.rotation, self.pitch, self.direction,
+                kernel.ints(pixels), kernel.floats(np.broadcast_to(h, pixels.shape)),
+            )  # fmt: skip
+            return e_col, e_row
         g = self.direction[pixels]
         gz = np.minimum(g[:, 2], -1e-9)
         t = (h - self.camera[2]) / gz
