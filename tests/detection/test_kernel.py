@@ -120,21 +120,18 @@ def test_one_frame_detection_does_not_import_numba() -> None:
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
-def test_compiled_local_and_local_at_equal_numpy() -> None:
+def test_compiled_local_equals_numpy() -> None:
     rng = np.random.default_rng(5)
-    points, slopes = rng.normal(0, 500, (40, 2)), rng.normal(0, 0.3, (40, 2))
-    dh, centers, yaws = rng.normal(0, 100, 6), rng.normal(0, 400, (6, 2)), rng.uniform(-3, 3, 6)
-    fast = kernel.local_at(points, slopes, dh, centers, yaws), kernel.local(points, centers, yaws)
+    points = rng.normal(0, 500, (40, 2))
+    centers, yaws = rng.normal(0, 400, (6, 2)), rng.uniform(-3, 3, 6)
+    fast = kernel.local(points, centers, yaws)
     with kernel.numpy_path():
-        slow = (
-            kernel.local_at(points, slopes, dh, centers, yaws),
-            kernel.local(points, centers, yaws),
-        )
-    assert slow[0][0] is not fast[0][0]
+        slow = kernel.local(points, centers, yaws)
+    assert slow[0] is not fast[0]
     np.testing.assert_allclose(fast[0], slow[0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast[1], slow[1], rtol=0, atol=1e-9)
     one = kernel.local(points, centers[None, 0], np.array([yaws[0]]))  # one face, as load.py asks
-    np.testing.assert_allclose(one[0][:, 0], fast[1][0][:, 0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(one[0][:, 0], fast[0][:, 0], rtol=0, atol=1e-9)
 
 
 def test_compiled_sight_pairs_equal_numpy() -> None:
@@ -253,7 +250,6 @@ def test_no_detection_compiles_anything() -> None:
     names = (
         "gn_steps",
         "local",
-        "local_at",
         "sight_pairs",
         "level_score",
         "edge_candidates",

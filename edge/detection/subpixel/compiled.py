@@ -7,9 +7,12 @@ of array by array: a step is a few hundred pixels' worth of multiply-adds,
 and as a sequence of numpy calls it cost the overhead of several dozen calls.
 :func:`face_fraction` and :func:`edge_candidates` are the numpy bodies of
 :func:`~.coverage.face_fraction` and :func:`~.faces._level_rows` pixel by
-pixel; :func:`local`, :func:`local_at` and :func:`blocked_rays` are their
-numpy originals in :mod:`edge.detection.shared` in one pass over pixels ×
-faces, without the temporaries. Sums run in another order than numpy's, so
+pixel; :func:`sight_pairs` (presence's and the moments' pixels of each face),
+:func:`level_score` (the load's translation search), the scan's grid passes
+(:func:`neighbour_extremes`, :func:`neighbourhood`, :func:`neighbour_flags`),
+its ray methods (:func:`plane_hits`, :func:`slopes`, :func:`footprints`) and
+:func:`local` are their numpy originals in one pass over pixels (×
+faces), without the temporaries. Sums run in another order than numpy's, so
 results agree with the numpy path to rounding, not bit for bit
 (``tests/detection/test_kernel.py`` checks each kernel, and 0.01 mm on whole
 detections).
@@ -235,23 +238,6 @@ def gn_steps(
     return n_res
 
 
-@numba.njit(cache=True)
-def local_at(points, slopes, dh, center, cos_yaw, sin_yaw):  # type: ignore[no-untyped-def]
-    """:func:`edge.detection.shared.geometry.local_at` in one pass (cos, sin given)."""
-    k_n, f_n = points.shape[0], center.shape[0]
-    u = np.empty((k_n, f_n))
-    v = np.empty((k_n, f_n))
-    for k in range(k_n):
-        px, py, sx, sy = points[k, 0], points[k, 1], slopes[k, 0], slopes[k, 1]
-        for f in range(f_n):
-            dx = px + sx * dh[f] - center[f, 0]
-            dy = py + sy * dh[f] - center[f, 1]
-            c, s = cos_yaw[f], sin_yaw[f]
-            u[k, f] = c * dx + s * dy
-            v[k, f] = -s * dx + c * dy
-    return u, v
-
-
 @numba.njit(cache=True, inline="always")
 def _ray_over_box(camera, dx, dy, dz, lo, hi, cx, cy, hx, hy, c, s):  # type: ignore[no-untyped-def]
     """Whether the ray along (dx, dy, dz) crosses the box's footprint between heights lo and hi.
@@ -345,29 +331,43 @@ def sight_pairs(
     return slot[:m], index[:m], out_u[:m], out_v[:m]
 
 
-@numba.njit(cache=True)
-def edge_candidates(u, v, half, moving, shadows, reach, pitch, margin, min_shadow):  # type: ignore[no-untyped-def]
-    """:func:`~.faces._level_rows`' choice of rows and pairs from the (K, F) face coordinates.
+@numba.njit(cache=True, nogil=True)
+def edge_candidates(
+    hit, slope, dh, center, cos_yaw, sin_yaw, lo, hi, half, moving, shadows, reach, pitch,
+    margin, min_shadow,
+):  # type: ignore[no-untyped-def]  # fmt: skip
+    """:func:`~.faces._level_rows`' choice of rows and pairs among a level's pixels.
 
-    A pixel is a row when it lies within ``reach`` of a moving face's outline, unless it
-    lies in a seen wall's band (``shadows`` (F, 4) wider than ``min_shadow``, ``margin``)
-    and not deep (half a ``pitch``) inside some face. Returns the rows (indices into K)
-    and, row-major, the (row number, face) pairs within ``reach`` outside a face.
+    The pixels ``hit``, ``slope`` (K, 2) within the box ``lo``–``hi`` are taken in each
+    face's frame at its height (as ``geometry.local_at``). A pixel is a row when it lies within
+    ``reach`` of a moving face's outline, unless it lies in a seen wall's band (``shadows``
+    (F, 4) wider than ``min_shadow``, ``margin``) and not deep (half a ``pitch``) inside
+    some face. Returns the rows (indices into K) and, row-major, the (row number, face)
+    pairs within ``reach`` outside a face.
     """
-    k_n, f_n = u.shape
+    k_n, f_n = hit.shape[0], center.shape[0]
     rows = np.empty(k_n, dtype=np.intp)
     pair_row = np.empty(k_n * f_n, dtype=np.intp)
     pair_face = np.empty(k_n * f_n, dtype=np.intp)
+    u = np.empty(f_n)
+    v = np.empty(f_n)
     n_rows = 0
     n_pairs = 0
     deep_mm = -pitch / 2
     for k in range(k_n):
+        px, py = hit[k, 0], hit[k, 1]
+        if not (px >= lo[0] and px <= hi[0] and py >= lo[1] and py <= hi[1]):
+            continue
         near = False
         deep = False
         banned = False
         for f in range(f_n):
-            au = abs(u[k, f]) - half[f, 0]
-            av = abs(v[k, f]) - half[f, 1]
+            dx = px + slope[k, 0] * dh[f] - center[f, 0]
+            dy = py + slope[k, 1] * dh[f] - center[f, 1]
+            u[f] = cos_yaw[f] * dx + sin_yaw[f] * dy
+            v[f] = -sin_yaw[f] * dx + cos_yaw[f] * dy
+            au = abs(u[f]) - half[f, 0]
+            av = abs(v[f]) - half[f, 1]
             d = max(au, av)
             if moving[f] and abs(d) <= reach:
                 near = True
@@ -378,19 +378,19 @@ def edge_candidates(u, v, half, moving, shadows, reach, pitch, margin, min_shado
                 if not sh > min_shadow:
                     continue
                 if e == 0:
-                    out, side = u[k, f] - half[f, 0], av
+                    out, side = u[f] - half[f, 0], av
                 elif e == 1:
-                    out, side = -u[k, f] - half[f, 0], av
+                    out, side = -u[f] - half[f, 0], av
                 elif e == 2:
-                    out, side = v[k, f] - half[f, 1], au
+                    out, side = v[f] - half[f, 1], au
                 else:
-                    out, side = -v[k, f] - half[f, 1], au
+                    out, side = -v[f] - half[f, 1], au
                 if out >= -margin and out <= sh + margin and side <= margin:
                     banned = True
         if not near or (banned and not deep):
             continue
         for f in range(f_n):
-            if max(abs(u[k, f]) - half[f, 0], abs(v[k, f]) - half[f, 1]) <= reach:
+            if max(abs(u[f]) - half[f, 0], abs(v[f]) - half[f, 1]) <= reach:
                 pair_row[n_pairs] = n_rows
                 pair_face[n_pairs] = f
                 n_pairs += 1

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from edge.detection.params import RefineParams
+from edge.detection.shared import geometry
 from edge.detection.subpixel import kernel
 from edge.detection.subpixel.gauss_newton import (
     EdgeRows,
@@ -273,17 +274,18 @@ def _level_rows(
     radius = np.hypot(*faces.half[movers].T)[:, None]
     lo = (centers[movers] - radius).min(axis=0) - reach
     hi = (centers[movers] + radius).max(axis=0) + reach
-    box = np.flatnonzero(np.all((lv.hit >= lo) & (lv.hit <= hi), axis=1))
-    u, v = kernel.local_at(lv.hit[box], lv.slope[box], dh, centers[members], yaws[members])
     half = faces.half[members]
     fast = kernel.compiled()
     if fast is not None:
-        rows, pr, pf = fast.edge_candidates(
-            kernel.floats(u), kernel.floats(v), kernel.floats(half),
-            kernel.bools(moving[members]), kernel.floats(shadows[members]), float(reach),
-            float(pitch), float(pitch / 2 + WALL_SLACK_MM), MIN_SHADOW_MM,
+        f = kernel.floats
+        yaw = yaws[members]
+        return fast.edge_candidates(  # type: ignore[no-any-return]
+            lv.hit, lv.slope, f(dh), f(centers[members]), f(np.cos(yaw)), f(np.sin(yaw)),
+            f(lo), f(hi), f(half), kernel.bools(moving[members]), f(shadows[members]),
+            float(reach), float(pitch), float(pitch / 2 + WALL_SLACK_MM), MIN_SHADOW_MM,
         )  # fmt: skip
-        return box[rows], pr, pf
+    box = np.flatnonzero(np.all((lv.hit >= lo) & (lv.hit <= hi), axis=1))
+    u, v = geometry.local_at(lv.hit[box], lv.slope[box], dh, centers[members], yaws[members])
     d_out = np.maximum(np.abs(u) - half[None, :, 0], np.abs(v) - half[None, :, 1])
     cand = ((np.abs(d_out) <= reach) & moving[members][None, :]).any(axis=1)
     walls = (shadows[members] > MIN_SHADOW_MM).any(axis=1)

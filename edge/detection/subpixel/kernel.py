@@ -1,13 +1,13 @@
 """Whether the sub-pixel pipeline's inner loops run compiled (numba) or as numpy calls.
 
-Compiled (:mod:`.compiled`): the face fit's Gauss-Newton steps (else
-:mod:`.gauss_newton`), a level's face fractions (else
-:func:`~.coverage.face_fraction`'s numpy body) and edge rows (else
-:func:`~.faces._level_rows`' numpy body), and the pixels-by-faces coordinates
-(:func:`local`, :func:`local_at`) and occlusion tests (:func:`blocked_rays`)
-of the sub-pixel stages (else their numpy originals in
-:mod:`edge.detection.shared`, which the shared stages and the paper pipeline
-keep calling). Both paths compute the same; the compiled one is used once
+Compiled (:mod:`.compiled`), each else its numpy original: the face fit's
+Gauss-Newton steps (:mod:`.gauss_newton`); a level's face fractions
+(:func:`~.coverage.face_fraction`) and edge rows (:func:`~.faces._level_rows`);
+the scan's neighbourhoods (:mod:`.scan`) and ray methods (plane hits, slopes,
+footprints); which pixels see each face (:func:`~.sight.sight_pairs`); the
+load's translation search (:func:`~.load.load_translation`); and face
+coordinates (:func:`local`; the shared stages and the paper pipeline keep
+calling :mod:`edge.detection.shared`'s). Both paths compute the same; the compiled one is used once
 :func:`load` has run in the process: a long-running appliance calls it
 before it reports ready, so no cycle pays for importing numba (about half a
 second to a second here) or for compiling (once per installation: the machine
@@ -116,20 +116,6 @@ def local(points: FloatArray, center: FloatArray, yaw: FloatArray) -> tuple[Floa
     return u, v
 
 
-def local_at(
-    points: FloatArray, slopes: FloatArray, dh: FloatArray, center: FloatArray, yaw: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """:func:`edge.detection.shared.geometry.local_at`, compiled once loaded."""
-    if _compiled is None or _forced_numpy:
-        return geometry.local_at(points, slopes, dh, center, yaw)
-    yaw = np.asarray(yaw, dtype=float)
-    u, v = _compiled.local_at(
-        floats(points), floats(slopes), floats(np.broadcast_to(dh, yaw.shape)),
-        floats(center), floats(np.cos(yaw)), floats(np.sin(yaw)),
-    )  # fmt: skip
-    return u, v
-
-
 def floats(a: Any) -> FloatArray:
     """``a`` as the kernels take it: contiguous, writable float64 (one compiled type each)."""
     out = np.ascontiguousarray(a, dtype=float)
@@ -160,7 +146,6 @@ def _warm(compiled: Any) -> None:
             i, i, rigid, centers, yaws, start, 1, 1.0, 2,
             0.2, 50.0, 60.0, 30.0, 4.0,
         )  # fmt: skip
-    compiled.local_at(two, two, f, two, f + 1.0, f)
     compiled.local(two, two, f + 1.0, f)
     nine, eight = np.full((9, 1), 100.0), np.zeros((8, 1), dtype=np.bool_)
     yes = np.ones(1, dtype=np.bool_)
@@ -169,8 +154,10 @@ def _warm(compiled: Any) -> None:
         f + 1.0, f + 1.0, nine, nine, eight, f - 1.0, f + 1.0, 3000.0, f, 2.5, 8.0, 10.0, 0.0,
         5.0,
     )  # fmt: skip
-    compiled.edge_candidates(two, two, half, np.ones(1, dtype=np.bool_), np.zeros((1, 4)),
-                             10.0, 10.0, 10.0, 2.0)  # fmt: skip
+    compiled.edge_candidates(
+        two, two, f, two, f + 1.0, f, two.reshape(-1), two.reshape(-1) + 1.0, half,
+        np.ones(1, dtype=np.bool_), np.zeros((1, 4)), 10.0, 10.0, 10.0, 2.0,
+    )  # fmt: skip
     down = np.array([[0.0, 0.0, -1.0]])
     compiled.plane_hits(np.array([0.0, 0.0, 3000.0]), down, f + 1.0, i, f)
     compiled.slopes(down, i)
