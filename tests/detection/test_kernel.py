@@ -13,6 +13,7 @@ import pytest
 from scipy.signal import fftconvolve
 
 from edge.detection import DEFAULT_PARAMS, DetectionParams, detect
+from edge.detection.shared.frame import fit_floor_plane, plane_scores, refine_plane
 from edge.detection.shared.geometry import ModelGeometry, nominal_pose, place
 from edge.detection.shared.visibility import discard_above_cloud
 from edge.detection.subpixel import kernel
@@ -238,6 +239,37 @@ def test_compiled_rays_and_footprints_equal_numpy() -> None:
         for a, b in zip(fast, slow, strict=True):
             assert np.all(np.isfinite(b)) and np.ptp(b) > 0.1  # (slopes: tangents)
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9)
+
+
+def test_compiled_floor_plane_scores_and_refit_equal_numpy() -> None:
+    """Hypotheses through a load's points, scored and refined as the numpy path does."""
+    from edge.detection.subpixel import compiled as kernels  # noqa: PLC0415
+
+    scene, _ = scenes()[0]
+    f = scene.frame
+    cloud = 1000.0 * np.column_stack([f.x.reshape(-1), f.y.reshape(-1), f.z.reshape(-1)]).astype(
+        float
+    )
+    cloud = cloud[np.isfinite(cloud).all(axis=1) & (cloud[:, 2] > 0)]
+    rng = np.random.default_rng(3)
+    normals = rng.normal(0, 0.05, (40, 3)) + [0.0, 0.0, -1.0]
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    offsets = np.median(cloud[:, 2]) + rng.normal(0, 200, 40)
+    fast = kernels.plane_scores(cloud, normals, offsets, 10.0, 30.0)
+    slow = plane_scores(cloud, normals, offsets, 10.0, 30.0)
+    assert slow[0].max() > 100 and 0 < slow[1].mean() < 1  # some planes hold many points
+    np.testing.assert_array_equal(fast[0], slow[0])
+    np.testing.assert_allclose(fast[1], slow[1], rtol=0, atol=1e-12)
+    floor = fit_floor_plane(cloud, DEFAULT_PARAMS.preprocess, np.random.default_rng(0))
+    assert floor is not None
+    start = floor[0] + [0.002, -0.001, 0.0]  # a hypothesis near the floor, refined onto it
+    refined = refine_plane(cloud, start, floor[1] + 3.0, 10.0)
+    assert refined is not None and refined[2] > 300
+    normal, offset, count = kernels.refine_plane(cloud, start, floor[1] + 3.0, 10.0)
+    assert count == refined[2]
+    np.testing.assert_allclose(normal, refined[0], rtol=0, atol=1e-12)
+    assert offset == pytest.approx(refined[1], abs=1e-9)
+    assert kernels.refine_plane(cloud, start, 1e6, 10.0)[2] < 3  # no point near it
 
 
 def test_no_detection_compiles_anything() -> None:

@@ -12,6 +12,7 @@ too few valid pixels or no floor is a :class:`FrameFailure` (``BAD_FRAME``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -129,8 +130,21 @@ def model_rays(fit: tuple[float, float, float, float], rows: int, cols: int) -> 
     return np.stack([a * col + b, c * r + d, np.ones(rows * cols)], axis=1)
 
 
+# Count, for planes (normals (M, 3), offsets (M,)), the points (K, 3) within a threshold of
+# each and the share beyond it by a distance: (inliers (M,), beyond (M,)).
+PlaneScores = Callable[
+    [FloatArray, FloatArray, FloatArray, float, float], tuple[NDArray[np.intp], FloatArray]
+]
+# A plane refined on the points within a threshold of it (see refine_plane).
+PlaneRefit = Callable[[FloatArray, FloatArray, float, float], tuple[FloatArray, float, int] | None]
+
+
 def fit_floor_plane(
-    points: FloatArray, params: PreprocessParams, rng: np.random.Generator
+    points: FloatArray,
+    params: PreprocessParams,
+    rng: np.random.Generator,
+    scores: PlaneScores | None = None,
+    refit: PlaneRefit | None = None,
 ) -> tuple[FloatArray, float, int] | None:
     """RANSAC floor plane in the camera frame.
 
@@ -146,8 +160,12 @@ def fit_floor_plane(
     -------
     (normal, offset, inlier count) with ``normal . p + offset = 0`` for floor
     points and the normal pointing towards the camera (so ``offset`` is the
-    camera's height above the floor, mm), or None.
+    camera's height above the floor, mm), or None. ``scores`` and ``refit``: how
+    hypotheses are scored and the best one refined (default :func:`plane_scores`,
+    :func:`refine_plane`; the sub-pixel pipeline passes compiled equals).
     """
+    scores = scores or plane_scores
+    refit = refit or refine_plane
     n = len(points)
     if n < 3:
         return None
@@ -158,21 +176,28 @@ def fit_floor_plane(
     normals, offsets = _hypotheses(far, params, rng)
     if len(normals) == 0:
         return None
-    dist = score @ normals.T + offsets  # (M, K): positive = camera side
-    inliers = (np.abs(dist) <= params.floor_threshold_mm).sum(axis=0)
-    beyond = (dist < -BEYOND_FACTOR * params.floor_threshold_mm).mean(axis=0)
+    threshold = params.floor_threshold_mm
+    inliers, beyond = scores(score, normals, offsets, threshold, BEYOND_FACTOR * threshold)
     inliers = np.where(beyond <= params.max_beyond_fraction, inliers, -1)
     best = int(np.argmax(inliers))
     if inliers[best] < 3:
         return None
     normal, offset = normals[best], float(offsets[best])
     for _ in range(REFINE_ROUNDS):
-        plane = refine_plane(points, normal, offset, params.floor_threshold_mm)
+        plane = refit(points, normal, offset, params.floor_threshold_mm)
         if plane is None:
             return None
         normal, offset, _ = plane
     count = int((np.abs(points @ normal + offset) <= params.floor_threshold_mm).sum())
     return normal, offset, count
+
+
+def plane_scores(
+    points: FloatArray, normals: FloatArray, offsets: FloatArray, threshold: float, behind: float
+) -> tuple[NDArray[np.intp], FloatArray]:
+    """Points within ``threshold`` of each plane, and the share more than ``behind`` beyond it."""
+    dist = points @ normals.T + offsets  # (K, M): positive = camera side
+    return (np.abs(dist) <= threshold).sum(axis=0), (dist < -behind).mean(axis=0)
 
 
 def _hypotheses(

@@ -13,6 +13,8 @@ the object shows as a cover (``PARCEL_UNSEEN``, ``UNEXPECTED_OBJECT``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -55,6 +57,9 @@ def probe_heights(
     which: NDArray[np.intp],
     tolerance: float,
     sigma: FloatArray | None = None,
+    coordinates: Callable[
+        [FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]
+    ] = local,
 ) -> FloatArray:
     """The faces' heights, those of ``which`` moved where their points show another flat top.
 
@@ -68,12 +73,14 @@ def probe_heights(
     which : the faces to probe
     tolerance : a point within this of a height lies on it (mm) ...
     sigma : (P,) ... or within NOISE_SIGMAS of its range noise, if larger (a dark face)
+    coordinates : how points are put in the faces' frames (:func:`~.geometry.local`, or a
+        compiled equal)
     """
     out = np.asarray(heights, dtype=float).copy()
     if which.size == 0 or z.size == 0:
         return out
     inset = np.maximum(half[which] - PROBE_INSET_MM, 0.0)
-    u, v = local(xy, centers[which], yaws[which])
+    u, v = coordinates(xy, centers[which], yaws[which])
     inside = (np.abs(u) <= inset[None, :, 0]) & (np.abs(v) <= inset[None, :, 1])
     for k, i in enumerate(which):
         pts = np.flatnonzero(inside[:, k])
@@ -99,11 +106,11 @@ def probe_heights(
             continue  # no single surface, or what the parcel stands on: it is not there
         # The pixels that would see the footprint if it were at that height.
         hits = xy + (top - z)[:, None] * slopes
-        hu, hv = local(hits, centers[i : i + 1], yaws[i : i + 1])
+        hu, hv = coordinates(hits, centers[i : i + 1], yaws[i : i + 1])
         would = (np.abs(hu[:, 0]) <= inset[k, 0]) & (np.abs(hv[:, 0]) <= inset[k, 1])
         if flat.sum() < FILL_SHARE * max(int(would.sum()), 1):
             continue
-        if _beyond_outline(xy, z, centers[i], yaws[i], half[i], top, tol) > RING_SHARE:
+        if _beyond_outline(xy, z, centers[i], yaws[i], half[i], top, tol, coordinates) > RING_SHARE:
             continue
         out[i] = float(np.median(zi[flat]))
     return out
@@ -117,9 +124,10 @@ def _beyond_outline(
     half: FloatArray,
     top: float,
     tolerance: float,
+    coordinates: Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]],
 ) -> float:
     """Share of the points in a ring around a face that lie at the height ``top``."""
-    u, v = local(xy, center[None], np.array([yaw]))
+    u, v = coordinates(xy, center[None], np.array([yaw]))
     gap = np.maximum(np.abs(u[:, 0]) - half[0], np.abs(v[:, 0]) - half[1])
     ring = (gap >= RING_GAP_MM) & (gap <= RING_WIDTH_MM)
     if not ring.any():

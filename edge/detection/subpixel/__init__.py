@@ -46,6 +46,7 @@ from edge.detection.shared.geometry import ModelGeometry, nominal_pose, place
 from edge.detection.shared.heights import probe_heights
 from edge.detection.shared.verdict import Fit, LoadFit, bad_frame, finish
 from edge.detection.shared.visibility import discard_above_cloud
+from edge.detection.subpixel import kernel
 from edge.detection.subpixel.faces import fit_faces, moment_poses
 from edge.detection.subpixel.levels import Faces, Level, build_levels
 from edge.detection.subpixel.load import deck_pose, fit_load
@@ -112,6 +113,7 @@ def face_heights(
     return probe_heights(
         scan.xy[solid], scan.height[solid], scan.slopes(solid), centers, yaws, geom.half,
         faces.height, geom.bases, which, params.refine.face_tolerance_mm, scan.sigma[solid],
+        kernel.local,
     )  # fmt: skip
 
 

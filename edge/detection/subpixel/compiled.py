@@ -707,3 +707,53 @@ def footprints(camera_z, rotation, pitch, direction, pixels, h):  # type: ignore
             out[k, 0] = t * (c0 - (c2 / gz) * direction[p, 0])
             out[k, 1] = t * (c1 - (c2 / gz) * direction[p, 1])
     return e_col, e_row
+
+
+@numba.njit(cache=True, nogil=True)
+def plane_scores(points, normals, offsets, threshold, behind):  # type: ignore[no-untyped-def]
+    """:func:`~edge.detection.shared.frame.plane_scores` plane by plane."""
+    k_n, m_n = points.shape[0], normals.shape[0]
+    inliers = np.zeros(m_n, dtype=np.intp)
+    beyond = np.zeros(m_n)
+    for m in range(m_n):
+        nx, ny, nz, off = normals[m, 0], normals[m, 1], normals[m, 2], offsets[m]
+        count, back = 0, 0
+        for k in range(k_n):
+            d = points[k, 0] * nx + points[k, 1] * ny + points[k, 2] * nz + off
+            if abs(d) <= threshold:
+                count += 1
+            if d < -behind:
+                back += 1
+        inliers[m] = count
+        beyond[m] = back / k_n
+    return inliers, beyond
+
+
+@numba.njit(cache=True, nogil=True)
+def refine_plane(points, normal, offset, threshold):  # type: ignore[no-untyped-def]
+    """:func:`~edge.detection.shared.frame.refine_plane`: (normal, offset, count); count < 3
+    when too few points lie near the plane (then normal and offset are the given ones)."""
+    k_n = points.shape[0]
+    near = np.empty(k_n, dtype=np.intp)
+    count = 0
+    for k in range(k_n):
+        d = points[k, 0] * normal[0] + points[k, 1] * normal[1] + points[k, 2] * normal[2]
+        if abs(d + offset) <= threshold:
+            near[count] = k
+            count += 1
+    if count < 3:
+        return normal.copy(), offset, count
+    centroid = np.zeros(3)
+    for j in range(count):
+        for a in range(3):
+            centroid[a] += points[near[j], a]
+    centroid /= count
+    centred = np.empty((count, 3))
+    for j in range(count):
+        for a in range(3):
+            centred[j, a] = points[near[j], a] - centroid[a]
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    out = vt[2].copy()
+    if out[0] * -centroid[0] + out[1] * -centroid[1] + out[2] * -centroid[2] <= 0:
+        out = -out
+    return out, -(out[0] * centroid[0] + out[1] * centroid[1] + out[2] * centroid[2]), count

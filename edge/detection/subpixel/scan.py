@@ -227,15 +227,27 @@ def floor_plane(
         if len(points) <= params.ransac_points
         else points[rng.choice(len(points), params.ransac_points, replace=False)]
     )
-    plane = fit_floor_plane(sample, replace(pre, ransac_iterations=params.ransac_iterations), rng)
+    fast = kernel.compiled()
+    scores, refit = (None, refine_plane) if fast is None else (fast.plane_scores, _compiled_refit)
+    hypotheses = replace(pre, ransac_iterations=params.ransac_iterations)
+    plane = fit_floor_plane(sample, hypotheses, rng, scores, refit)
     if plane is None:
         return None
-    refined = refine_plane(points, plane[0], plane[1], pre.floor_threshold_mm)
+    refined = refit(points, plane[0], plane[1], pre.floor_threshold_mm)
     if refined is None:
         return plane[0], plane[1], 0
     normal, offset, _ = refined
     inliers = int((np.abs(points @ normal + offset) <= pre.floor_threshold_mm).sum())
     return normal, offset, inliers
+
+
+def _compiled_refit(
+    points: FloatArray, normal: FloatArray, offset: float, threshold: float
+) -> tuple[FloatArray, float, int] | None:
+    """:func:`~edge.detection.shared.frame.refine_plane`, compiled."""
+    fast = kernel.compiled()
+    out, off, count = fast.refine_plane(points, kernel.floats(normal), float(offset), threshold)
+    return None if count < 3 else (out, float(off), int(count))
 
 
 def _ground_scan(
