@@ -23,6 +23,7 @@ from edge.detection.subpixel.levels import build_levels
 from edge.detection.subpixel.load import CELL_MM, _observed, _raster
 from edge.detection.subpixel.scan import Scan, scan_frame
 from edge.detection.subpixel.sight import sight_pairs
+from edge.detection.subpixel.walls import wall_points, wall_shadows
 from edge.geometry import rect_corners
 from edge.model import visible_among
 from edge.result import Detection
@@ -272,6 +273,31 @@ def test_compiled_floor_plane_scores_and_refit_equal_numpy() -> None:
     assert kernels.refine_plane(cloud, start, 1e6, 10.0)[2] < 3  # no point near it
 
 
+def test_compiled_walls_equal_numpy() -> None:
+    """Seen walls (their shadows and heights) and the points on them, faces moved about."""
+    rng = np.random.default_rng(8)
+    shadows_seen = points_seen = 0
+    for scene, _ in scenes():
+        scan, levels, faces, centers, yaws, present = fit_inputs(scene)
+        centers = centers + rng.normal(0, 5, centers.shape)
+        surfaces = np.unique(np.concatenate([[0.0], faces.height[present], faces.base[present]]))
+        args = (scan, faces, levels, centers, yaws, present)
+        fast = wall_shadows(*args)
+        with kernel.numpy_path():
+            slow = wall_shadows(*args)
+        for a, b in zip(fast, slow, strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+        rest = (*fast, present, DEFAULT_PARAMS.refine, surfaces)
+        got = wall_points(*args[:-1], *rest)
+        with kernel.numpy_path():
+            want = wall_points(*args[:-1], *rest)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+        shadows_seen += int((slow[0] > 0).sum())
+        points_seen += want[0].size
+    assert shadows_seen > 20 and points_seen > 20
+
+
 def test_no_detection_compiles_anything() -> None:
     """Every kernel keeps the one compiled type that load() made: a cycle that met another
     (a read-only or strided array) would pay for compiling it."""
@@ -279,14 +305,8 @@ def test_no_detection_compiles_anything() -> None:
 
     for scene, params in scenes():
         detect(scene.frame, scene.model, params)
-    names = (
-        "gn_steps",
-        "local",
-        "sight_pairs",
-        "level_score",
-        "edge_candidates",
-        "face_fraction",
-    )
+    names = [n for n, obj in vars(kernels).items() if hasattr(obj, "signatures") and n[0] != "_"]
+    assert len(names) >= 15 and "gn_steps" in names and "wall_points" in names
     for name in names:
         assert len(getattr(kernels, name).signatures) == 1, name
 

@@ -757,3 +757,127 @@ def refine_plane(points, normal, offset, threshold):  # type: ignore[no-untyped-
     if out[0] * -centroid[0] + out[1] * -centroid[1] + out[2] * -centroid[2] <= 0:
         out = -out
     return out, -(out[0] * centroid[0] + out[1] * centroid[1] + out[2] * centroid[2]), count
+
+
+@numba.njit(cache=True, nogil=True)
+def wall_points(
+    xy, z, which, heights, foot, pitches, cos_yaw, sin_yaw, centers, half, shadows, surfaces,
+    tol, reach, min_shadow,
+):  # type: ignore[no-untyped-def]  # fmt: skip
+    """:func:`~.walls.wall_points`' rows over the usable points ``xy``, ``z`` (K, ...).
+
+    ``which`` (F,) the faces with a seen wall, their ``heights``, ``foot`` (lowest height a
+    wall point may have), level ``pitches``; cos, sin, ``centers``, ``half``, ``shadows``
+    (n, ...) every face's. Returns (face, edge, point index) of the rows, edge by edge,
+    then point by point, then face by face (numpy's order).
+    """
+    k_n, f_n, n_s = z.size, which.size, surfaces.size
+    on_wall = np.zeros((k_n, f_n), dtype=np.bool_)
+    rows = np.empty(k_n, dtype=np.intp)
+    n_rows = 0
+    for k in range(k_n):
+        if n_s > 0:
+            gap = np.inf
+            for j in range(n_s):
+                gap = min(gap, abs(z[k] - surfaces[j]))
+            if not gap > tol:
+                continue
+        hit = False
+        for f in range(f_n):
+            if z[k] < heights[f] - tol and z[k] > foot[f]:
+                on_wall[k, f] = True
+                hit = True
+        if hit:
+            rows[n_rows] = k
+            n_rows += 1
+    u = np.empty((n_rows, f_n))
+    v = np.empty((n_rows, f_n))
+    for r in range(n_rows):
+        k = rows[r]
+        for f in range(f_n):
+            i = which[f]
+            dx = xy[k, 0] - centers[i, 0]
+            dy = xy[k, 1] - centers[i, 1]
+            u[r, f] = cos_yaw[i] * dx + sin_yaw[i] * dy
+            v[r, f] = -sin_yaw[i] * dx + cos_yaw[i] * dy
+    cap = 4 * n_rows * f_n
+    out_face = np.empty(cap, dtype=np.intp)
+    out_edge = np.empty(cap, dtype=np.intp)
+    out_point = np.empty(cap, dtype=np.intp)
+    m = 0
+    for e in range(4):
+        for r in range(n_rows):
+            for f in range(f_n):
+                i = which[f]
+                if not (on_wall[rows[r], f] and shadows[i, e] > min_shadow):
+                    continue
+                if e == 0:
+                    across, along, h_across, h_along = u[r, f], v[r, f], half[i, 0], half[i, 1]
+                elif e == 1:
+                    across, along, h_across, h_along = -u[r, f], v[r, f], half[i, 0], half[i, 1]
+                elif e == 2:
+                    across, along, h_across, h_along = v[r, f], u[r, f], half[i, 1], half[i, 0]
+                else:
+                    across, along, h_across, h_along = -v[r, f], u[r, f], half[i, 1], half[i, 0]
+                near = pitches[f] + reach
+                if abs(across - h_across) <= near and abs(along) <= h_along - near:
+                    out_face[m] = i
+                    out_edge[m] = e
+                    out_point[m] = rows[r]
+                    m += 1
+    return out_face[:m], out_edge[:m], out_point[:m]
+
+
+@numba.njit(cache=True, nogil=True)
+def wall_shadows(camera, centers, cos_yaw, sin_yaw, half, heights, wall, others, probe, abut):  # type: ignore[no-untyped-def]
+    """:func:`~.walls.wall_shadows` face by face, edge by edge: (shadow, visible) (n, 4).
+
+    ``heights`` (n,): each face's height (0 where it has no level); ``wall`` (n,) its side
+    walls' height; ``others``: the present faces that may abut or hold up a wall.
+    """
+    n = heights.size
+    shadow = np.zeros((n, 4))
+    visible = np.empty((n, 4))
+    for i in range(n):
+        c, s = cos_yaw[i], sin_yaw[i]
+        for e in range(4):
+            if e == 0:
+                nx, ny, ax, ay, h, length = c, s, -s, c, half[i, 0], half[i, 1]
+            elif e == 1:
+                nx, ny, ax, ay, h, length = -c, -s, s, -c, half[i, 0], half[i, 1]
+            elif e == 2:
+                nx, ny, ax, ay, h, length = -s, c, -c, -s, half[i, 1], half[i, 0]
+            else:
+                nx, ny, ax, ay, h, length = s, -c, c, s, half[i, 1], half[i, 0]
+            mx = centers[i, 0] + nx * h
+            my = centers[i, 1] + ny * h
+            toward = nx * (camera[0] - mx) + ny * (camera[1] - my)
+            seen = wall[i]
+            if others.size:
+                abutted = True
+                lower = -np.inf
+                for t in range(3):
+                    step = length * (t * 0.5 - 0.5)
+                    px = mx + nx * probe + ax * step
+                    py = my + ny * probe + ay * step
+                    held = False
+                    for j in others:
+                        dx = px - centers[j, 0]
+                        dy = py - centers[j, 1]
+                        u = cos_yaw[j] * dx + sin_yaw[j] * dy
+                        v = -sin_yaw[j] * dx + cos_yaw[j] * dy
+                        if not (abs(u) <= half[j, 0] and abs(v) <= half[j, 1]):
+                            continue
+                        if heights[j] >= heights[i] - abut:
+                            held = True
+                        elif t == 1:
+                            lower = max(lower, heights[j])
+                    abutted = abutted and held
+                if math.isfinite(lower):
+                    seen = min(seen, heights[i] - lower)
+                if abutted:
+                    seen = 0.0
+            visible[i, e] = seen
+            drop = camera[2] - heights[i] + seen
+            shadow[i, e] = max(toward, 0.0) * seen / max(drop, 1.0)
+    return shadow, visible

@@ -50,6 +50,17 @@ def wall_shadows(
     visible : (n, 4) height of the wall the camera can see, mm
     """
     c, s = np.cos(yaws), np.sin(yaws)
+    heights = np.where(faces.level >= 0, faces.height, 0.0)
+    others = np.flatnonzero(present)
+    fast = kernel.compiled()
+    if fast is not None:
+        f = kernel.floats
+        shadow: FloatArray
+        shadow, visible = fast.wall_shadows(
+            f(scan.camera), f(centers), f(c), f(s), f(faces.half), heights, f(faces.wall),
+            kernel.ints(others), PROBE_MM, ABUT_MM,
+        )  # fmt: skip
+        return shadow, visible
     normals = np.stack(
         [np.stack(n, -1) for n in ((c, s), (-c, -s), (-s, c), (s, -c))], axis=1
     )  # (n, 4, 2) outward normals of the +u, -u, +v, -v edges
@@ -58,9 +69,7 @@ def wall_shadows(
     length = np.stack([faces.half[:, 1], faces.half[:, 1], faces.half[:, 0], faces.half[:, 0]], 1)
     mids = centers[:, None, :] + normals * half[..., None]
     toward = np.einsum("nkd,nkd->nk", normals, scan.camera[:2] - mids)
-    heights = np.where(faces.level >= 0, faces.height, 0.0)
     visible = np.repeat(faces.wall[:, None], 4, axis=1)
-    others = np.flatnonzero(present)
     if others.size:
         probes = (
             mids[:, :, None, :]
@@ -131,11 +140,26 @@ def wall_points(
     tol = params.face_tolerance_mm
     px = np.flatnonzero(scan.usable)
     z = scan.height[px]
+    foot = heights - visible[which].max(axis=1) + tol
+    fast = kernel.compiled()
+    if fast is not None:
+        f = kernel.floats
+        face, edge, point = fast.wall_points(
+            scan.xy[px], z, kernel.ints(which), f(heights), f(foot), f(pitches),
+            f(np.cos(yaws)), f(np.sin(yaws)), f(centers), f(faces.half), f(shadows),
+            f(np.zeros(0) if surfaces is None else surfaces), float(tol), WALL_REACH_MM,
+            MIN_SHADOW_MM,
+        )  # fmt: skip
+        return (
+            face,
+            edge,
+            scan.xy[px[point]],
+            np.array([lv.pitch for lv in levels])[faces.level[face]],
+        )
     if surfaces is not None and surfaces.size:  # points on a known surface are not on a wall
         gap = np.abs(z[:, None] - surfaces[None, :]).min(axis=1)
         px, z = px[gap > tol], z[gap > tol]
     top = heights[None, :] - tol
-    foot = heights - visible[which].max(axis=1) + tol
     on_wall = (z[:, None] < top) & (z[:, None] > foot[None, :])
     rows = np.flatnonzero(on_wall.any(axis=1))
     xy = scan.xy[px[rows]]
