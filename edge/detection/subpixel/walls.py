@@ -143,11 +143,11 @@ def wall_points(
     foot = heights - visible[which].max(axis=1) + tol
     fast = kernel.compiled()
     if fast is not None:
-        f = kernel.floats
+        fl = kernel.floats
         face, edge, point = fast.wall_points(
-            scan.xy[px], z, kernel.ints(which), f(heights), f(foot), f(pitches),
-            f(np.cos(yaws)), f(np.sin(yaws)), f(centers), f(faces.half), f(shadows),
-            f(np.zeros(0) if surfaces is None else surfaces), float(tol), WALL_REACH_MM,
+            scan.xy[px], z, kernel.ints(which), fl(heights), fl(foot), fl(pitches),
+            fl(np.cos(yaws)), fl(np.sin(yaws)), fl(centers), fl(faces.half), fl(shadows),
+            fl(np.zeros(0) if surfaces is None else surfaces), float(tol), WALL_REACH_MM,
             MIN_SHADOW_MM,
         )  # fmt: skip
         return (
