@@ -15,7 +15,7 @@ from scipy.signal import fftconvolve
 from edge.detection import DEFAULT_PARAMS, DetectionParams, detect
 from edge.detection.shared.frame import fit_floor_plane, plane_scores, refine_plane
 from edge.detection.shared.geometry import ModelGeometry, nominal_pose, place
-from edge.detection.shared.visibility import discard_above_cloud
+from edge.detection.shared.visibility import discard_above_cloud, plane_hits
 from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
 from edge.detection.subpixel.faces import fit_faces
@@ -24,7 +24,7 @@ from edge.detection.subpixel.load import CELL_MM, _observed, _raster
 from edge.detection.subpixel.scan import Scan, scan_frame
 from edge.detection.subpixel.sight import sight_pairs
 from edge.detection.subpixel.walls import wall_points, wall_shadows
-from edge.geometry import rect_corners
+from edge.geometry import rect_corners, segments_hit_rect
 from edge.model import visible_among
 from edge.result import Detection
 from edge.sim.loads import FAULTS, draw
@@ -296,6 +296,30 @@ def test_compiled_walls_equal_numpy() -> None:
         shadows_seen += int((slow[0] > 0).sum())
         points_seen += want[0].size
     assert shadows_seen > 20 and points_seen > 20
+
+
+def test_compiled_rays_over_boxes_equal_segments_hit_rect() -> None:
+    """Rays over boxes of every turn, some straight down (parallel to no slab, and to both)."""
+    from edge.detection.subpixel import compiled as kernels  # noqa: PLC0415
+
+    rng = np.random.default_rng(6)
+    camera = np.array([30.0, -20.0, 3000.0])
+    dirs = np.column_stack([rng.normal(0, 0.25, (500, 2)), -np.ones(500)])
+    dirs[:50, :2] = 0.0  # straight down: a segment of length 0
+    dirs[50:100, 0] = 0.0  # along y only
+    n = 7
+    half = rng.uniform(50, 300, (n, 2))
+    half[0] = 0.0  # no footprint: blocks no ray
+    centers, yaws = rng.normal(0, 400, (n, 2)), rng.uniform(-3, 3, n)
+    yaws[1] = 0.0
+    tops, bases = rng.uniform(600, 1500, n), rng.uniform(0, 500, n)
+    fast = kernels.rays_over_boxes(camera, dirs, bases, tops, centers, half, np.cos(yaws),
+                                   np.sin(yaws))  # fmt: skip
+    top = plane_hits(camera, dirs[None], tops[:, None])
+    base = plane_hits(camera, dirs[None], bases[:, None])
+    slow = segments_hit_rect(top, base, centers[:, None], 2 * half[:, None], yaws[:, None])
+    assert 50 < slow.any(axis=0).sum() < 450  # some rays blocked, some not
+    np.testing.assert_array_equal(fast, slow.any(axis=0))
 
 
 def test_no_detection_compiles_anything() -> None:

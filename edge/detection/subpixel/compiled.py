@@ -276,6 +276,23 @@ def _ray_over_box(camera, dx, dy, dz, lo, hi, cx, cy, hx, hy, c, s):  # type: ig
 
 
 @numba.njit(cache=True, nogil=True)
+def rays_over_boxes(camera, dirs, lo, hi, center, half, cos_yaw, sin_yaw):  # type: ignore[no-untyped-def]
+    """Which rays (K, 3) cross one of ``B`` boxes' footprints (``half`` (B, 2)) between the
+    heights ``lo`` and ``hi`` (B,): ``segments_hit_rect`` of their plane hits, ray by ray."""
+    k_n, b_n = dirs.shape[0], lo.shape[0]
+    out = np.zeros(k_n, dtype=np.bool_)
+    for k in range(k_n):
+        for b in range(b_n):
+            if _ray_over_box(
+                camera, dirs[k, 0], dirs[k, 1], dirs[k, 2], lo[b], hi[b], center[b, 0],
+                center[b, 1], half[b, 0], half[b, 1], cos_yaw[b], sin_yaw[b],
+            ):  # fmt: skip
+                out[k] = True
+                break
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def sight_pairs(
     hit, slope, dirs, which, dh, solid, half, bases, tops, centers, cos_yaw, sin_yaw, camera,
     shrink, higher,

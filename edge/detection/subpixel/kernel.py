@@ -170,6 +170,7 @@ def _warm(compiled: Any) -> None:
         2.0,
     )  # fmt: skip
     compiled.wall_shadows(np.array([0.0, 0.0, 3000.0]), two, f + 1.0, f, half, f, f, i, 30.0, 1.0)
+    compiled.rays_over_boxes(np.array([0.0, 0.0, 3000.0]), down, f, f + 1.0, two, half, f + 1.0, f)
     img = np.zeros((2, 2))
     compiled.neighbour_extremes(img)
     compiled.neighbourhood(img, img)

@@ -186,7 +186,8 @@ def build_levels(
             levels.append(same[0])
             continue
         hit, _ = scan.plane_hits(usable, np.full(usable.size, plane))
-        inside = np.all((hit >= lo) & (hit <= hi), axis=1)
+        x, y = hit[:, 0], hit[:, 1]  # (column by column: np.all(axis=1) is slow on pairs)
+        inside = (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1])
         levels.append(
             make_level(scan, plane, usable[inside], params.refine, surfaces, band, hit[inside])
         )

@@ -153,7 +153,14 @@ def _glare(
         return sat, np.zeros((0, 2)), np.zeros(0)
     dirs = scan.direction[sat]
     meets = np.zeros(sat.size, dtype=bool)
-    if box_c.shape[0] > 1:
+    fast = kernel.compiled()
+    if box_c.shape[0] > 1 and fast is not None:
+        f = kernel.floats
+        meets = fast.rays_over_boxes(
+            f(scan.camera), f(dirs), f(box_base[:-1]), f(box_top[:-1]), f(box_c[:-1]),
+            f(box_h[:-1]), f(np.cos(box_y[:-1])), f(np.sin(box_y[:-1])),
+        )  # fmt: skip
+    elif box_c.shape[0] > 1:
         top = plane_hits(scan.camera, dirs[None], box_top[:-1, None])
         base = plane_hits(scan.camera, dirs[None], box_base[:-1, None])
         meets = np.asarray(
