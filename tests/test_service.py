@@ -27,7 +27,15 @@ from edge.frame import Frame
 from edge.health import HealthServer
 from edge.notify import Notifier
 from edge.plc.codes import StateCode
-from edge.service import EXIT_FORCED, EXIT_OK, Service, last_cycle
+from edge.service import (
+    EXIT_FORCED,
+    EXIT_OK,
+    Service,
+    kernel_build_key,
+    kernel_cache_dir,
+    last_cycle,
+    load_kernels,
+)
 
 WAIT_S = 10.0
 
@@ -334,5 +342,32 @@ def test_the_compiled_kernels_are_loaded_before_ready_for_the_edge_pipeline(
         return
     assert len(loads) == 1
     cache_dir, sent_before = loads[0]
-    assert cache_dir == rig.config.state_path / "cache"  # a read-only install's fallback
+    assert cache_dir == kernel_cache_dir(rig.config)  # a read-only install's fallback
+    assert cache_dir.parent == rig.config.state_path / "cache"
     assert "READY=1" not in sent_before  # loaded (or compiled) before READY=1
+
+
+def test_the_kernels_report_what_numba_loaded_and_compiled(rig: Rig) -> None:
+    kernels = load_kernels(rig.config)  # the real ones (this checkout's cache, or compiled)
+    assert kernels.needed and kernels.in_use, kernels
+    assert kernels.from_cache + kernels.compiled >= 6 and Path(kernels.cache).is_dir()
+    assert "loaded from the cache" in kernels.describe()
+    paper = replace(rig.config, detection=replace(rig.config.detection, method="paper"))
+    assert load_kernels(paper) == load_kernels(paper) and not load_kernels(paper).needed
+
+
+def test_the_kernel_cache_is_named_by_the_sources_it_was_compiled_from(tmp_path: Path) -> None:
+    # numba invalidates a kernel when its own file changes, not when a module whose constants
+    # it compiled in does (gauss_newton's DAMPING): the folder follows every source.
+    sources = tmp_path / "detection"
+    (sources / "subpixel").mkdir(parents=True)
+    (sources / "subpixel" / "compiled.py").write_text("from .gauss_newton import DAMPING\n")
+    (sources / "subpixel" / "gauss_newton.py").write_text("DAMPING = 1e-3\n")
+    first = kernel_build_key(sources)
+    assert kernel_build_key(sources) == first and len(first) == 12
+    (sources / "subpixel" / "gauss_newton.py").write_text("DAMPING = 1e-2\n")
+    changed = kernel_build_key(sources)
+    assert changed != first
+    (sources / "subpixel" / "gauss_newton.py").rename(sources / "gauss_newton.py")
+    assert kernel_build_key(sources) not in (first, changed)  # a file moved is another build
+    assert kernel_build_key() != kernel_build_key(sources)  # the package's own sources

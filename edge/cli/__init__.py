@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "edge.cli.models",
     "edge.cli.plc",
     "edge.cli.service",
+    "edge.cli.warmup",
     "edge.cli.cycles",
     "edge.cli.health",
 )

@@ -79,6 +79,24 @@ def test_plc_map_command_takes_a_packaged_name(capsys: pytest.CaptureFixture[str
     assert "no packaged register map 'nosuch'" in capsys.readouterr().err
 
 
+def test_warm_up_command_loads_the_kernels_the_configuration_needs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # What the package's postinst runs: it reports what numba did, exit 0 when in use.
+    cell = tmp_path / "cell.yaml"
+    cell.write_text(f"state_dir: {tmp_path}\n")
+    assert main(["warm-up", "--config", str(cell), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["needed"] and report["in_use"] and report["why_not"] is None, report
+    assert report["from_cache"] + report["compiled"] >= 6 and Path(report["cache"]).is_dir()
+    cell.write_text(f"state_dir: {tmp_path}\ndetection:\n  method: paper\n")
+    assert main(["warm-up", "--config", str(cell)]) == 0
+    assert capsys.readouterr().out == "detection kernels: none needed (detection.method: paper)\n"
+    cell.write_text(f"state_dir: {tmp_path}\nlogging:\n  level: LOUD\n")
+    assert main(["warm-up", "--config", str(cell)]) == 2  # postinst says so and goes on
+    assert "logging.level" in capsys.readouterr().err
+
+
 def test_the_demo_is_the_packaged_demo_configuration() -> None:
     demo = load_cell_config(packaged.config_path(packaged.DEMO_CONFIG))
     assert demo.demo.enabled and demo.plc.map_path == packaged.plc_map_path("modbus")
