@@ -10,6 +10,7 @@ first: it cannot be anyone's appliance.
 from __future__ import annotations
 
 import grp
+import json
 import os
 import pwd
 import re
@@ -154,6 +155,20 @@ def as_edge(*args: str | Path) -> subprocess.CompletedProcess[str]:
     return run("runuser", "-u", "edge", "--", *args, cwd="/")
 
 
+def kernels_warmed_up() -> dict[str, object]:
+    """``edge warm-up`` as the service would load the kernels: its user, configuration and
+    environment (none of numba's variables); what numba's dispatchers counted."""
+    environment = ["env", "-i", "PATH=/usr/bin:/bin", f"HOME={STATE}", f"STATE_DIRECTORY={STATE}"]
+    done = as_edge(*environment, "/usr/bin/edge", "warm-up", "--config", CONFIG, "--json")
+    report: dict[str, object] = json.loads(done.stdout)
+    return report
+
+
+def kernel_caches() -> list[Path]:
+    """numba's index files of the kernels in the state folder, one per kernel."""
+    return sorted((STATE / "cache").glob("kernels-*/*/*.nbi"))
+
+
 def test_install_upgrade_remove_purge(machine: None, lintian: Lint) -> None:
     first, second = debs()
     built = recorded_build(wheel())
@@ -186,15 +201,32 @@ def test_install_upgrade_remove_purge(machine: None, lintian: Lint) -> None:
     assert f"{CONFIG}: OK" in as_edge("/usr/bin/edge", "config", "check", CONFIG).stdout
     assert as_edge("/usr/bin/edge", "--version").stdout.strip() == f"edge {built}"
     assert '"protocol": "modbus"' in as_edge("/usr/bin/edge", "plc-map", "modbus", "--json").stdout
+    # the detection's kernels: compiled by postinst into the state folder, the service's
+    indexes = kernel_caches()
+    assert indexes and all(i.with_suffix(".1.nbc").is_file() for i in indexes), indexes
+    assert all(i.stat().st_uid == user.pw_uid for i in indexes)  # numba writes where it caches
+    assert not list(VENV.rglob("*.nbi"))  # not in the package folder, which is root's
+    warm = kernels_warmed_up()  # loaded from that cache, nothing compiled
+    assert warm["in_use"] and warm["compiled"] == 0 and warm["from_cache"] == len(indexes), warm
+    assert Path(str(warm["cache"])).parent.parent == STATE / "cache", warm
 
     # ---- upgrade: the edited configuration and the state stay
     edited = CONFIG.read_text().replace("level: INFO", "level: DEBUG") + "# cell 7, hall B\n"
-    CONFIG.write_text(edited)
+    CONFIG.write_text(edited.replace("level: DEBUG", "level: LOUD"))  # not valid: the warm-up fails
     (STATE / "models.sqlite3").write_bytes(b"the cell's model store")
     (STATE / "frames").mkdir()
-    dpkg("--install", second)
+    stale = STATE / "cache" / "kernels-0123456789ab"  # the cache of an older build
+    shutil.copytree(indexes[0].parent.parent, stale)
+    upgrade = dpkg("--install", second)  # succeeds, saying what went wrong
     assert installed_version() == field(second, "Version")
-    assert CONFIG.read_text() == edited
+    assert "logging.level" in upgrade.stderr, upgrade.stderr
+    assert "the service compiles them at its first start instead" in upgrade.stderr
+    assert "LOUD" in CONFIG.read_text()  # dpkg kept the admin's file, as it was
+    CONFIG.write_text(edited)
+    assert stale.is_dir()  # not warmed up: nothing removed
+    warm = kernels_warmed_up()  # the same files as before: the same cache, and the stale one goes
+    assert warm["in_use"] and warm["compiled"] == 0 and warm["from_cache"] == len(indexes), warm
+    assert kernel_caches() == indexes and not stale.exists()
     assert (STATE / "models.sqlite3").read_bytes() == b"the cell's model store"
     assert (STATE / "frames").is_dir() and STATE.stat().st_uid == user.pw_uid
     assert f"{CONFIG}: OK" in as_edge("/usr/bin/edge", "config", "check", CONFIG).stdout
