@@ -371,10 +371,13 @@ def _remove_other_builds(cache_dir: Path) -> None:
     for other in cache_dir.parent.iterdir():
         if other != cache_dir:
             logger.info("removing the kernel cache of another build: %s", other)
-            if other.is_dir():
-                shutil.rmtree(other, ignore_errors=True)
-            else:
-                other.unlink(missing_ok=True)
+            try:
+                if other.is_dir():
+                    shutil.rmtree(other)
+                else:
+                    other.unlink(missing_ok=True)
+            except OSError as err:  # not ours to remove: it stays, and the kernels are loaded
+                logger.warning("could not remove %s: %s", other, err)
 
 
 # --------------------------------------------------------------------------- wiring

@@ -216,7 +216,7 @@ def test_install_upgrade_remove_purge(machine: None, lintian: Lint) -> None:
     (STATE / "models.sqlite3").write_bytes(b"the cell's model store")
     (STATE / "frames").mkdir()
     stale = STATE / "cache" / "kernels-0123456789ab"  # the cache of an older build
-    shutil.copytree(indexes[0].parent.parent, stale)
+    as_edge("cp", "-r", indexes[0].parent.parent, stale)
     upgrade = dpkg("--install", second)  # succeeds, saying what went wrong
     assert installed_version() == field(second, "Version")
     assert "logging.level" in upgrade.stderr, upgrade.stderr
