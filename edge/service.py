@@ -23,6 +23,16 @@ systemd watchdog, but only while :meth:`edge.cell.Progress.stalled` says the
 cycle makes progress, so a hung stage stops both; it also keeps the grace
 period. The service wires nothing of the demo: ``plc_peer`` (the demo's robot)
 is whatever the caller wants started once the link listens.
+
+The supervisor sends no ``WATCHDOG=1`` before ``READY=1``: systemd arms the
+watchdog with the first ping in whatever state the service is (its
+``service_notify_message`` resets the watchdog on every ``WATCHDOG=1``), so
+an early ping would start the ``WatchdogSec=`` clock during start-up, which
+``TimeoutStartSec=`` guards. A start-up that must compile the detection's
+kernels (a cold cache: once per installation, some 20 s) says so in
+``STATUS=`` and asks systemd for :data:`WARM_UP_BUDGET_S` more with one
+``EXTEND_TIMEOUT_USEC=``: one bounded extension, not a timer that would keep
+a hung compiler alive.
 """
 
 from __future__ import annotations
@@ -61,6 +71,9 @@ logger = logging.getLogger(__name__)
 HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # Ctrl-C, and systemctl stop
 EXIT_OK = 0
 EXIT_FORCED = 3  # a second signal, or the grace period ran out
+# How much longer than TimeoutStartSec= a start-up may take while it compiles the kernels
+# (about 20 s on 2 cores here; a slow cabinet PC, several times that).
+WARM_UP_BUDGET_S = 300.0
 
 # Something on the PLC's side of the link, started once the link listens and
 # stopped while the loop still turns (it may wait for the cell): the demo's robot.
@@ -142,8 +155,10 @@ class Service:
             self._peer = self.stack.enter_context(ExitStack())
             self._peer.enter_context(self.plc_peer(self.link))
         self.warm_up()
-        self.started = True
+        if self.should_exit:  # a signal while the kernels compiled
+            return
         self.notifier.ready(status_line(self.cell.health()))
+        self.started = True  # only now: the supervisor's first WATCHDOG=1 follows READY=1
         logger.info(
             "edge running: PLC %s, settings %s, notify via %s",
             self.link.describe(),
@@ -158,6 +173,11 @@ class Service:
         READY=1, so that no cycle pays for it; a missing kernel leaves the numpy path."""
         if self.config.detection.method != "edge":
             return
+        # Notifier has no call for EXTEND_TIMEOUT_USEC= (edge/notify.py): the raw fields.
+        self.notifier._send(
+            f"EXTEND_TIMEOUT_USEC={int(WARM_UP_BUDGET_S * 1e6)}",
+            "STATUS=loading the detection's kernels (compiling them if their cache is cold)",
+        )
         started = time.perf_counter()
         kernels = load_kernels(self.config)
         took = time.perf_counter() - started

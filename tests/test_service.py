@@ -30,6 +30,7 @@ from edge.plc.codes import StateCode
 from edge.service import (
     EXIT_FORCED,
     EXIT_OK,
+    WARM_UP_BUDGET_S,
     Service,
     kernel_build_key,
     kernel_cache_dir,
@@ -345,6 +346,55 @@ def test_the_compiled_kernels_are_loaded_before_ready_for_the_edge_pipeline(
     assert cache_dir == kernel_cache_dir(rig.config)  # a read-only install's fallback
     assert cache_dir.parent == rig.config.state_path / "cache"
     assert "READY=1" not in sent_before  # loaded (or compiled) before READY=1
+
+
+def test_the_watchdog_is_fed_only_after_ready_however_slow_the_start_up(
+    rig: Rig, notify: NotifySocket, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A cold cache: the kernels compile for many watchdog periods (0.2 s here); then the
+    # last look at health before READY=1 takes a while too.
+    sent_before_load: list[str] = []
+
+    def compiling(cache_dir: Path | None = None) -> bool:
+        sent_before_load.extend(notify.drain())
+        time.sleep(0.6)
+        return True
+
+    monkeypatch.setattr("edge.service.kernel.load", compiling)
+    health = rig.cell.health
+
+    def slow_health() -> dict[str, object]:
+        if sent_before_load:  # after the warm-up: between start-up and READY=1
+            time.sleep(0.3)
+        return health()
+
+    rig.cell.health = slow_health  # type: ignore[method-assign]
+    service = make_service(rig, notify)
+    serving = Serving(service)
+    wait_until(lambda: len(notify.times("WATCHDOG=1")) >= 2, "the watchdog fed")
+    service.handle_exit(signal.SIGTERM, None)
+    assert serving.join() == EXIT_OK
+    (ready,) = notify.times("READY=1")
+    assert min(notify.times("WATCHDOG=1")) > ready
+    # Before compiling: systemd is told why start-up takes long, and to wait that long.
+    assert f"EXTEND_TIMEOUT_USEC={int(WARM_UP_BUDGET_S * 1e6)}" in sent_before_load
+    assert any(f.startswith("STATUS=loading the detection's kernels") for f in sent_before_load)
+    assert "READY=1" not in sent_before_load and "WATCHDOG=1" not in sent_before_load
+
+
+def test_a_signal_while_the_kernels_compile_stops_without_announcing_ready(
+    rig: Rig, notify: NotifySocket, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    service = make_service(rig, notify)
+
+    def interrupted(cache_dir: Path | None = None) -> bool:  # systemctl stop meanwhile
+        service.handle_exit(signal.SIGTERM, None)
+        return True
+
+    monkeypatch.setattr("edge.service.kernel.load", interrupted)
+    assert service.serve() == EXIT_OK
+    fields = notify.drain()
+    assert "READY=1" not in fields and "WATCHDOG=1" not in fields and "STOPPING=1" in fields
 
 
 def test_the_kernels_report_what_numba_loaded_and_compiled(rig: Rig) -> None:
