@@ -9,6 +9,7 @@ first: it cannot be anyone's appliance.
 
 from __future__ import annotations
 
+import fnmatch
 import grp
 import json
 import os
@@ -79,6 +80,43 @@ def test_package_holds_the_appliance_and_its_maintainer_scripts() -> None:
         assert re.search(rf"\s{script}\s", info), script
     conffiles = run(tool("dpkg-deb"), "--info", first, "conffiles").stdout.split()
     assert conffiles == [str(CONFIG)]
+
+
+def copyright_globs() -> list[str]:
+    """The Files: patterns of deploy/debian/copyright (continuation lines too)."""
+    globs: list[str] = []
+    in_files = False
+    for line in (REPO / "deploy" / "debian" / "copyright").read_text().splitlines():
+        if line.startswith("Files:"):
+            globs += line.removeprefix("Files:").split()
+            in_files = True
+        elif in_files and line.startswith(" "):
+            globs += line.split()
+        else:
+            in_files = False
+    return globs
+
+
+def test_copyright_names_every_shipped_distribution_and_bundled_library() -> None:
+    # What the venv ships, from the package itself: every top-level entry of site-packages
+    # (packages, modules, .dist-info folders) and every library a wheel bundles (*.libs/).
+    listing = run(tool("dpkg-deb"), "--contents", debs()[0]).stdout
+    site = re.compile(r"opt/edge/venv/lib/python3[^/]*/site-packages/")
+    shipped = []
+    for line in listing.splitlines():
+        path = line.split()[5].removeprefix("./")
+        rest = site.sub("", path, count=1)
+        if rest in (path, "") or rest.startswith(("edge/", "edge-")):  # not in it, or ours
+            continue
+        top, _, below = rest.partition("/")
+        if top.endswith(".libs") and below:
+            shipped.append(path)  # each bundled library
+        elif not top.endswith(".libs") and not below:
+            shipped.append(path)  # a package, a module or a .dist-info folder
+    assert any("psycopg_binary.libs/libpq" in p for p in shipped)  # the listing was read
+    globs = [g for g in copyright_globs() if g != "*"]  # "*" is edge's own stanza
+    uncovered = [p for p in shipped if not any(fnmatch.fnmatchcase(p, g) for g in globs)]
+    assert not uncovered, f"no stanza in deploy/debian/copyright for: {uncovered}"
 
 
 def test_maintainer_scripts_parse_and_pass_shellcheck() -> None:
