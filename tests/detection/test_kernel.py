@@ -18,7 +18,7 @@ from edge.detection.shared.geometry import ModelGeometry, nominal_pose, place
 from edge.detection.shared.visibility import discard_above_cloud, plane_hits
 from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
-from edge.detection.subpixel.faces import fit_faces
+from edge.detection.subpixel.faces import fit_faces, moment_poses
 from edge.detection.subpixel.levels import build_levels
 from edge.detection.subpixel.load import CELL_MM, _observed, _raster
 from edge.detection.subpixel.scan import Scan, scan_frame
@@ -320,6 +320,27 @@ def test_compiled_rays_over_boxes_equal_segments_hit_rect() -> None:
     slow = segments_hit_rect(top, base, centers[:, None], 2 * half[:, None], yaws[:, None])
     assert 50 < slow.any(axis=0).sum() < 450  # some rays blocked, some not
     np.testing.assert_array_equal(fast, slow.any(axis=0))
+
+
+def test_compiled_moments_equal_numpy() -> None:
+    """Faces started off their pixels (moved 40-80 mm, turned 10-30 degrees): the moments
+    move and turn them alike on both paths, and do move some."""
+    rng = np.random.default_rng(12)
+    moved = turned = 0
+    for scene, _ in scenes():
+        scan, levels, faces, centers, yaws, present = fit_inputs(scene)
+        off = centers + rng.uniform(40, 80, centers.shape) * rng.choice([-1, 1], centers.shape)
+        twist = yaws + np.radians(rng.uniform(10, 30, yaws.shape))
+        which = np.flatnonzero(present)
+        args = (scan, levels, faces, off, twist, present, which, 60.0, np.radians(45.0))
+        fast = moment_poses(*args)
+        with kernel.numpy_path():
+            slow = moment_poses(*args)
+        np.testing.assert_allclose(fast[0], slow[0], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(fast[1], slow[1], rtol=0, atol=1e-9)
+        moved += int((np.hypot(*(slow[0] - off).T) > 1.0).sum())
+        turned += int((np.abs(slow[1] - twist) > 0.01).sum())
+    assert moved > 10 and turned > 3
 
 
 def test_no_detection_compiles_anything() -> None:

@@ -898,3 +898,68 @@ def wall_shadows(camera, centers, cos_yaw, sin_yaw, half, heights, wall, others,
             drop = camera[2] - heights[i] + seen
             shadow[i, e] = max(toward, 0.0) * seen / max(drop, 1.0)
     return shadow, visible
+
+
+@numba.njit(cache=True, nogil=True)
+def face_moments(
+    hit, area, owner, owned, todo, slots, seen_at, seen_area, half, centers, yaws, pitch,
+    max_turn, consts,
+):  # type: ignore[no-untyped-def]  # fmt: skip
+    """:func:`~.faces._face_moments` (and ``_holds_more``) for the faces ``todo``, in place.
+
+    ``hit``, ``area``, ``owner``, ``owned`` (K, ...): the level's face pixels and the member
+    slot that owns each; ``slots`` (T,): each todo face's member slot; ``seen_at``,
+    ``seen_area`` (T, ...): its visible part. ``consts``: MIN_OWNED_SHARE, MOMENT_SHIFT_MM,
+    SQUARE_RATIO, ROUND_RATIO, MIN_MOMENT_TURN, MIN_PARTIAL_TURN, SEEN_WHOLE, TURN_GAIN.
+    """
+    min_owned, shift_mm, square, round_ratio = consts[0], consts[1], consts[2], consts[3]
+    min_turn, partial_turn, seen_whole, gain = consts[4], consts[5], consts[6], consts[7]
+    k_n = area.size
+    for t in range(todo.size):
+        i, slot = todo[t], slots[t]
+        mass = 0.0
+        for k in range(k_n):
+            if owned[k] and owner[k] == slot:
+                mass += area[k]
+        if seen_area[t] <= 0 or mass < min_owned * seen_area[t]:
+            continue
+        mx, my = 0.0, 0.0
+        for k in range(k_n):
+            if owned[k] and owner[k] == slot:
+                mx += area[k] / mass * hit[k, 0]
+                my += area[k] / mass * hit[k, 1]
+        cxx, cyy, cxy = 0.0, 0.0, 0.0
+        for k in range(k_n):
+            if owned[k] and owner[k] == slot:
+                w = area[k] / mass
+                dx, dy = hit[k, 0] - mx, hit[k, 1] - my
+                cxx += w * dx * dx
+                cyy += w * dy * dy
+                cxy += w * dx * dy
+        cx, cy = centers[i, 0], centers[i, 1]
+        if math.hypot(mx - seen_at[t, 0], my - seen_at[t, 1]) > max(pitch, shift_mm):
+            cx, cy = cx + (mx - seen_at[t, 0]), cy + (my - seen_at[t, 1])
+            centers[i, 0], centers[i, 1] = cx, cy
+        hu, hv = half[i, 0], half[i, 1]
+        if max(hu, hv) < square * min(hu, hv):
+            continue  # nearly square: the axes say nothing
+        mid, spread = (cxx + cyy) / 2, math.hypot((cxx - cyy) / 2, cxy)
+        if mid + spread < round_ratio * (mid - spread):
+            continue
+        axis = 0.5 * math.atan2(2 * cxy, cxx - cyy)
+        axis += 0.0 if hu >= hv else np.pi / 2
+        turn = (axis - yaws[i] + np.pi / 2) % np.pi - np.pi / 2
+        least = min_turn if seen_area[t] >= seen_whole * 4 * hu * hv else partial_turn
+        if not (least <= abs(turn) <= max_turn):
+            continue
+        held = np.zeros(2)
+        for h in range(2):
+            y = yaws[i] + (turn if h == 1 else 0.0)
+            c, s = math.cos(y), math.sin(y)
+            for k in range(k_n):
+                if owned[k] and owner[k] == slot:
+                    dx, dy = hit[k, 0] - cx, hit[k, 1] - cy
+                    if abs(c * dx + s * dy) <= hu and abs(-s * dx + c * dy) <= hv:
+                        held[h] += area[k]
+        if held[1] > held[0] + gain * 4 * hu * hv:
+            yaws[i] = yaws[i] + turn

@@ -65,6 +65,13 @@ SQUARE_RATIO = 1.15
 ROUND_RATIO = 1.2
 # A turn by the moments must make the face hold this share of its area more of its pixels.
 TURN_GAIN = 0.02
+# The constants above in the order the compiled moments take them.
+_MOMENT_CONSTANTS = np.array(
+    [
+        MIN_OWNED_SHARE, MOMENT_SHIFT_MM, SQUARE_RATIO, ROUND_RATIO, MIN_MOMENT_TURN,
+        MIN_PARTIAL_TURN, SEEN_WHOLE, TURN_GAIN,
+    ]
+)  # fmt: skip
 # Beyond the blur and the largest step, a pixel this far outside a face can still render it.
 EDGE_SLACK_MM = 2.0
 # Pixels this close to a seen wall's band are left out too (mm beyond the blur).
@@ -332,6 +339,16 @@ def moment_poses(
             continue
         hit, area, owner, owned = _owned_pixels(scan, lv, faces, members, centers, yaws, reach)
         parts = _visible_parts(scan, lv, faces, todo, centers, yaws, present)
+        fast = kernel.compiled()
+        if fast is not None:
+            fl = kernel.floats
+            fast.face_moments(
+                fl(hit), fl(area), kernel.ints(owner), kernel.bools(owned), kernel.ints(todo),
+                kernel.ints(np.searchsorted(members, todo)), fl([p[0] for p in parts]),
+                fl([p[1] for p in parts]), fl(faces.half), centers, yaws, float(lv.pitch),
+                float(max_turn), _MOMENT_CONSTANTS,
+            )  # fmt: skip
+            continue
         for i, (seen_at, seen_area) in zip(todo, parts, strict=True):
             k = int(np.flatnonzero(members == i)[0])
             sel = owned & (owner == k)

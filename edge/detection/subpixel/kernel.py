@@ -171,6 +171,10 @@ def _warm(compiled: Any) -> None:
     )  # fmt: skip
     compiled.wall_shadows(np.array([0.0, 0.0, 3000.0]), two, f + 1.0, f, half, f, f, i, 30.0, 1.0)
     compiled.rays_over_boxes(np.array([0.0, 0.0, 3000.0]), down, f, f + 1.0, two, half, f + 1.0, f)
+    compiled.face_moments(
+        two, f + 1.0, i, yes, i, i, two, f + 1.0, half, two.copy(), f.copy(), 10.0, 0.3,
+        np.zeros(8),
+    )  # fmt: skip
     img = np.zeros((2, 2))
     compiled.neighbour_extremes(img)
     compiled.neighbourhood(img, img)
