@@ -21,6 +21,7 @@ from edge.detection.subpixel.coverage import face_fraction
 from edge.detection.subpixel.faces import fit_faces, moment_poses
 from edge.detection.subpixel.levels import build_levels
 from edge.detection.subpixel.load import CELL_MM, _observed, _raster
+from edge.detection.subpixel.rim import rim_heights
 from edge.detection.subpixel.scan import Scan, scan_frame
 from edge.detection.subpixel.sight import sight_pairs
 from edge.detection.subpixel.walls import wall_points, wall_shadows
@@ -341,6 +342,26 @@ def test_compiled_moments_equal_numpy() -> None:
         moved += int((np.hypot(*(slow[0] - off).T) > 1.0).sum())
         turned += int((np.abs(slow[1] - twist) > 0.01).sum())
     assert moved > 10 and turned > 3
+
+
+def test_compiled_rim_heights_equal_numpy() -> None:
+    """Bulging tops with stray points, a face whose points all lie beyond the trim after the
+    first fit, and one without points."""
+    rng = np.random.default_rng(3)
+    half = np.array([[200.0, 150.0], [100.0, 100.0], [150.0, 150.0], [80.0, 60.0]])
+    group = np.repeat([0, 1, 2], 300)
+    u = rng.uniform(-1, 1, group.size) * half[group, 0]
+    v = rng.uniform(-1, 1, group.size) * half[group, 1]
+    dome = (1 - (u / half[group, 0]) ** 2) * (1 - (v / half[group, 1]) ** 2)
+    z = np.array([500.0, 740.0, 300.0])[group] + 6.0 * dome + rng.normal(0.0, 1.0, u.size)
+    z[:10] += 25.0
+    z[group == 2] = np.where(rng.random(300) < 0.5, 250.0, 350.0)  # two surfaces, no rim
+    sigma = rng.uniform(0.3, 2.0, u.size)
+    fast = rim_heights(group, 4, u, v, z, sigma, half)
+    with kernel.numpy_path():
+        slow = rim_heights(group, 4, u, v, z, sigma, half)
+    assert np.isfinite(slow[:3]).all() and np.isnan(slow[3])
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)
 
 
 def test_no_detection_compiles_anything() -> None:

@@ -963,3 +963,59 @@ def face_moments(
                         held[h] += area[k]
         if held[1] > held[0] + gain * 4 * hu * hv:
             yaws[i] = yaws[i] + turn
+
+
+@numba.njit(cache=True, inline="always")
+def _dome_sums(group, n, dome, z, weight, keep):  # type: ignore[no-untyped-def]
+    """Per face: the five weighted sums of :func:`~.rim._dome_fit` over the kept points."""
+    sums = np.zeros((5, n))
+    for k in range(z.size):
+        if not keep[k]:
+            continue
+        g, w, d = group[k], weight[k], dome[k]
+        sums[0, g] += w
+        sums[1, g] += w * d
+        sums[2, g] += w * d * d
+        sums[3, g] += w * z[k]
+        sums[4, g] += w * d * z[k]
+    return sums
+
+
+@numba.njit(cache=True, inline="always")
+def _dome_solve(sums, n, prior_mm, max_bulge):  # type: ignore[no-untyped-def]
+    """(h, b) of :func:`~.rim._dome_fit` from the sums (nan, 0 for a face without points)."""
+    h = np.full(n, np.nan)
+    b = np.zeros(n)
+    for g in range(n):
+        s0, s1, s2, y0, y1 = sums[0, g], sums[1, g], sums[2, g], sums[3, g], sums[4, g]
+        if not s0 > 0:
+            continue
+        det = s0 * (s2 + 1.0 / prior_mm**2) - s1 * s1
+        bulge = (s0 * y1 - s1 * y0) / det
+        bulge = min(max(bulge, -max_bulge), max_bulge)
+        b[g] = bulge
+        h[g] = (y0 - bulge * s1) / s0
+    return h, b
+
+
+@numba.njit(cache=True, nogil=True)
+def rim_heights(group, n, u, v, z, sigma, half, prior_mm, max_bulge, trim, min_sigma):  # type: ignore[no-untyped-def]
+    """:func:`~.rim.rim_heights`: the dome fit, then again without the points beyond the trim."""
+    k_n = z.size
+    dome = np.empty(k_n)
+    weight = np.empty(k_n)
+    for k in range(k_n):
+        g = group[k]
+        du = min(max(1 - (u[k] / half[g, 0]) ** 2, 0.0), 1.0)
+        dome[k] = du * min(max(1 - (v[k] / half[g, 1]) ** 2, 0.0), 1.0)
+        weight[k] = 1.0 / max(sigma[k], min_sigma) ** 2
+    keep = np.ones(k_n, dtype=np.bool_)
+    h, b = _dome_solve(_dome_sums(group, n, dome, z, weight, keep), n, prior_mm, max_bulge)
+    for k in range(k_n):
+        g = group[k]
+        keep[k] = abs(z[k] - h[g] - b[g] * dome[k]) * math.sqrt(weight[k]) <= trim
+    h2, _ = _dome_solve(_dome_sums(group, n, dome, z, weight, keep), n, prior_mm, max_bulge)
+    for g in range(n):
+        if math.isnan(h2[g]):
+            h2[g] = h[g]  # its points all lie beyond the trim: the first fit
+    return h2

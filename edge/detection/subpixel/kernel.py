@@ -175,6 +175,7 @@ def _warm(compiled: Any) -> None:
         two, f + 1.0, i, yes, i, i, two, f + 1.0, half, two.copy(), f.copy(), 10.0, 0.3,
         np.zeros(8),
     )  # fmt: skip
+    compiled.rim_heights(i, 1, f, f, f, f + 1.0, half, 3.0, 20.0, 3.0, 0.5)
     img = np.zeros((2, 2))
     compiled.neighbour_extremes(img)
     compiled.neighbourhood(img, img)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from edge.detection.subpixel import kernel
 from edge.geometry import FloatArray
 
 BULGE_PRIOR_MM = 3.0  # the few mm a carton's top bulges or sags
@@ -49,6 +50,14 @@ def rim_heights(
     -------
     (n,) heights, mm (nan for a face without points)
     """
+    fast = kernel.compiled()
+    if fast is not None:
+        f = kernel.floats
+        out: FloatArray = fast.rim_heights(
+            kernel.ints(group), n, f(u), f(v), f(z), f(sigma), f(half), BULGE_PRIOR_MM,
+            MAX_BULGE_MM, RIM_TRIM, MIN_SIGMA_MM,
+        )  # fmt: skip
+        return out
     du = np.clip(1 - (u / half[group, 0]) ** 2, 0.0, 1.0)
     dome = du * np.clip(1 - (v / half[group, 1]) ** 2, 0.0, 1.0)
     weight = 1.0 / np.maximum(sigma, MIN_SIGMA_MM) ** 2
