@@ -17,6 +17,10 @@ results agree with the numpy path to rounding, not bit for bit
 (``tests/detection/test_kernel.py`` checks each kernel, and 0.01 mm on whole
 detections).
 
+Every kernel releases the interpreter lock while it runs (``nogil``): the
+appliance's PLC server threads answer polls meanwhile instead of waiting for
+the detection.
+
 Importing this module imports numba; :mod:`.kernel` decides whether it is
 used. The functions are cached on disk (``cache=True``): numba keeps them in
 ``__pycache__`` beside this file, or where ``NUMBA_CACHE_DIR`` points.
@@ -56,7 +60,7 @@ def _axis(s: float, h: float, w1: float, w2: float) -> tuple[float, float]:
     return f1 + f2 - 1.0, d2 - d1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def gn_steps(
     n_rows, pair_row, face, hx, hy, ecx, ecy, erx, ery, half, fraction,
     w_face, w_edge, w_xy, w_pitch, w_half,
@@ -416,7 +420,7 @@ def edge_candidates(
     return rows[:n_rows].copy(), pair_row[:n_pairs].copy(), pair_face[:n_pairs].copy()
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def face_fraction(
     pixels, level, lo_band, hi_band, has_band, height, high, low, sigma, usable_px, range_mm,
     amp_high, amp_low, nb_height, nb_amp, nb_step, dir_z, ray_length, camera_z, surfaces,
@@ -510,7 +514,7 @@ def face_fraction(
     return fraction, usable
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def local(points, center, cos_yaw, sin_yaw):  # type: ignore[no-untyped-def]
     """:func:`edge.detection.shared.geometry.local` in one pass (cos, sin given)."""
     k_n, f_n = points.shape[0], center.shape[0]
