@@ -209,17 +209,21 @@ def test_compiled_level_score_equals_the_fft_correlation() -> None:
 
 
 def test_compiled_scan_equals_numpy() -> None:
-    """Every pixel's labels, neighbourhood, extremes and step flags, bit for bit (with nans)."""
+    """Every pixel's labels, ray, point, neighbourhood, extremes and step flags (nans where
+    numpy has them; the ground frame's matrix products round in another order)."""
     p = DEFAULT_PARAMS
     for scene, _ in scenes():
         fast, _ = scan_frame(scene.frame, p.preprocess, p.refine)
         with kernel.numpy_path():
             slow, _ = scan_frame(scene.frame, p.preprocess, p.refine)
         assert isinstance(fast, Scan) and isinstance(slow, Scan)
-        assert slow.flying_count > 0 and slow.nb_step.any() and np.isnan(slow.nb_height).any()
-        for name in ("usable", "flying", "range_mm", "nb_height", "nb_amp", "low", "high",
-                     "amp_low", "amp_high", "nb_step", "sigma"):  # fmt: skip
+        assert 0 < slow.flying_count and slow.nb_step.any() and np.isnan(slow.nb_height).any()
+        for name in ("usable", "flying", "nb_step", "saturated"):
             np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), name)
+        for name in ("range_mm", "height", "xy", "direction", "ray_length", "pitch", "nb_height",
+                     "nb_amp", "low", "high", "amp_low", "amp_high", "sigma"):  # fmt: skip
+            np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), 1e-12, 1e-9,
+                                       err_msg=name)  # fmt: skip
 
 
 def test_compiled_rays_and_footprints_equal_numpy() -> None:

@@ -1023,3 +1023,61 @@ def rim_heights(group, n, u, v, z, sigma, half, prior_mm, max_bulge, trim, min_s
         if math.isnan(h2[g]):
             h2[g] = h[g]  # its points all lie beyond the trim: the first fit
     return h2
+
+
+@numba.njit(cache=True, nogil=True)
+def ground_rays(cam, valid, usable, cols, rotation, camera):  # type: ignore[no-untyped-def]
+    """:func:`~.scan._ground_scan`'s rays and points: the pinhole fit (two ``line_fit``\\ s)
+    for pixels without a point, every ray and point turned into the ground frame.
+
+    Returns (pitch (2,), direction (P, 3), ray_length (P,), xy (P, 2), height (P,)); xy and
+    height nan where the pixel is not ``usable``.
+    """
+    n = cam.shape[0]
+    m, s_col, s_x, s_row, s_y = 0, 0.0, 0.0, 0.0, 0.0
+    for p in range(n):
+        if valid[p]:
+            m += 1
+            s_col += p % cols
+            s_row += p // cols
+            s_x += cam[p, 0] / cam[p, 2]
+            s_y += cam[p, 1] / cam[p, 2]
+    col_m, x_m, row_m, y_m = s_col / m, s_x / m, s_row / m, s_y / m
+    sxy, sxx, syy, srr = 0.0, 0.0, 0.0, 0.0
+    for p in range(n):
+        if valid[p]:
+            dc, dr = p % cols - col_m, p // cols - row_m
+            sxy += dc * (cam[p, 0] / cam[p, 2] - x_m)
+            sxx += dc * dc
+            syy += dr * (cam[p, 1] / cam[p, 2] - y_m)
+            srr += dr * dr
+    a = sxy / max(sxx, 1e-12)
+    c = syy / max(srr, 1e-12)
+    b, d = x_m - a * col_m, y_m - c * row_m
+    direction = np.empty((n, 3))
+    ray_length = np.empty(n)
+    xy = np.full((n, 2), np.nan)
+    height = np.full(n, np.nan)
+    ray = np.empty(3)
+    for p in range(n):
+        if valid[p]:
+            ray[0], ray[1], ray[2] = cam[p, 0] / cam[p, 2], cam[p, 1] / cam[p, 2], 1.0
+        else:
+            ray[0], ray[1], ray[2] = a * (p % cols) + b, c * (p // cols) + d, 1.0
+        length = 0.0
+        for i in range(3):
+            g = rotation[i, 0] * ray[0] + rotation[i, 1] * ray[1] + rotation[i, 2] * ray[2]
+            direction[p, i] = g
+            length += g * g
+        ray_length[p] = math.sqrt(length)
+        if usable[p]:
+            for i in range(3):
+                g = (
+                    rotation[i, 0] * cam[p, 0] + rotation[i, 1] * cam[p, 1]
+                    + rotation[i, 2] * cam[p, 2] + camera[i]
+                )  # fmt: skip
+                if i < 2:
+                    xy[p, i] = g
+                else:
+                    height[p] = g
+    return np.array([a, c]), direction, ray_length, xy, height

@@ -176,6 +176,8 @@ def _warm(compiled: Any) -> None:
         np.zeros(8),
     )  # fmt: skip
     compiled.rim_heights(i, 1, f, f, f, f + 1.0, half, 3.0, 20.0, 3.0, 0.5)
+    yes2 = np.ones(2, dtype=np.bool_)
+    compiled.ground_rays(cloud[:2].copy(), yes2, yes2, 2, np.eye(3), np.zeros(3))
     img = np.zeros((2, 2))
     compiled.neighbour_extremes(img)
     compiled.neighbourhood(img, img)

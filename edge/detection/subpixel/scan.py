@@ -263,15 +263,25 @@ def _ground_scan(
     """Every pixel's ray and point in the ground frame, with its neighbourhood's extremes."""
     rows, cols = frame.shape
     n = rows * cols
-    r_idx, c_idx = np.divmod(np.arange(n), cols)
-    a, b = line_fit(c_idx[valid], cam[valid, 0] / cam[valid, 2])
-    c, d = line_fit(r_idx[valid], cam[valid, 1] / cam[valid, 2])
-    model_dir = np.stack([a * c_idx + b, c * r_idx + d, np.ones(n)], axis=1)
-    cam_dir = np.where(valid[:, None], cam / np.where(valid, cam[:, 2], 1.0)[:, None], model_dir)
     rotation, origin = ground_transform(*plane)
     camera = -rotation @ origin
-    ground = cam @ rotation.T + camera
-    height = np.where(usable, ground[:, 2], np.nan)
+    fast = kernel.compiled()
+    if fast is not None:
+        pitch, direction, ray_length, xy, height = fast.ground_rays(
+            cam, valid, usable, cols, rotation, camera
+        )
+    else:
+        r_idx, c_idx = np.divmod(np.arange(n), cols)
+        a, b = line_fit(c_idx[valid], cam[valid, 0] / cam[valid, 2])
+        c, d = line_fit(r_idx[valid], cam[valid, 1] / cam[valid, 2])
+        model_dir = np.stack([a * c_idx + b, c * r_idx + d, np.ones(n)], axis=1)
+        valid_dir = cam / np.where(valid, cam[:, 2], 1.0)[:, None]
+        direction = np.where(valid[:, None], valid_dir, model_dir) @ rotation.T
+        ray_length = np.linalg.norm(direction, axis=1)
+        pitch = np.array([a, c])
+        ground = cam @ rotation.T + camera
+        height = np.where(usable, ground[:, 2], np.nan)
+        xy = np.where(usable[:, None], ground[:, :2], np.nan)
     amplitude = (
         np.ones(n)
         if frame.amplitude is None
@@ -295,18 +305,17 @@ def _ground_scan(
         nb_step = fast.neighbour_flags(step.reshape(rows, cols))
     else:
         nb_step = _shifted(step.reshape(rows, cols), False).reshape(8, -1)
-    direction = cam_dir @ rotation.T
     return Scan(
         shape=(rows, cols),
         camera=camera,
         rotation=rotation,
         direction=direction,
-        pitch=np.array([a, c]),
+        pitch=pitch,
         usable=usable,
         flying=flying,
         range_mm=rng_mm,
         height=height,
-        xy=np.where(usable[:, None], ground[:, :2], np.nan),
+        xy=xy,
         amplitude=amplitude,
         low=low,
         high=high,
@@ -315,7 +324,7 @@ def _ground_scan(
         nb_height=nb_height,
         nb_amp=nb_amp,
         nb_step=nb_step,
-        ray_length=np.linalg.norm(direction, axis=1),
+        ray_length=ray_length,
         sigma=sigma,
         saturated=(frame.z == OVEREXPOSED).reshape(-1),
         flying_count=int(flying.sum()),
