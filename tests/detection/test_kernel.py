@@ -217,7 +217,7 @@ def test_compiled_scan_equals_numpy() -> None:
         with kernel.numpy_path():
             slow, _ = scan_frame(scene.frame, p.preprocess, p.refine)
         assert isinstance(fast, Scan) and isinstance(slow, Scan)
-        assert 0 < slow.flying_count and slow.nb_step.any() and np.isnan(slow.nb_height).any()
+        assert slow.flying_count > 0 and slow.nb_step.any() and np.isnan(slow.nb_height).any()
         for name in ("usable", "flying", "nb_step", "saturated"):
             np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), name)
         for name in ("range_mm", "height", "xy", "direction", "ray_length", "pitch", "nb_height",
