@@ -298,12 +298,13 @@ def rays_over_boxes(camera, dirs, lo, hi, center, half, cos_yaw, sin_yaw):  # ty
 
 @numba.njit(cache=True, nogil=True)
 def sight_pairs(
-    hit, slope, dirs, which, dh, solid, half, bases, tops, centers, cos_yaw, sin_yaw, camera,
-    shrink, higher,
+    hit, slope, dirs, pixels, which, dh, solid, half, bases, tops, centers, cos_yaw, sin_yaw,
+    camera, shrink, higher,
 ):  # type: ignore[no-untyped-def]  # fmt: skip
     """:func:`~.sight.sight_pairs` in one pass: face by face, pixel by pixel.
 
-    ``hit``, ``slope`` (K, 2), ``dirs`` (K, 3): the pixels; ``which`` (F,) the faces and
+    ``hit``, ``slope`` (K, 2): the ``pixels`` (K,), whose rays are ``dirs[pixels]``;
+    ``which`` (F,) the faces and
     ``dh`` (F,) their heights above the pixels' plane; ``solid`` (n,) the parcels that may
     hide a face; ``half``, ``bases``, ``tops``, ``centers``, cos, sin: every parcel's box.
     Returns (slot, index, u, v) of the pairs.
@@ -335,8 +336,9 @@ def sight_pairs(
             hidden = False
             for j in range(n_b):
                 b = blockers[j]
+                p = pixels[k]
                 if _ray_over_box(
-                    camera, dirs[k, 0], dirs[k, 1], dirs[k, 2], max(bases[b], top), tops[b],
+                    camera, dirs[p, 0], dirs[p, 1], dirs[p, 2], max(bases[b], top), tops[b],
                     centers[b, 0], centers[b, 1], half[b, 0] - shrink, half[b, 1] - shrink,
                     cos_yaw[b], sin_yaw[b],
                 ):  # fmt: skip

@@ -184,6 +184,6 @@ def _warm(compiled: Any) -> None:
     compiled.neighbour_flags(img > 0)
     compiled.level_score(centers, half, yaws, np.zeros(2), 3, 3, two, f + 1.0, 1, 20.0)
     compiled.sight_pairs(
-        two, two, np.array([[0.0, 0.0, -1.0]]), i, f, yes, half, f, f + 1.0, two, f + 1.0, f,
+        two, two, np.array([[0.0, 0.0, -1.0]]), i, i, f, yes, half, f, f + 1.0, two, f + 1.0, f,
         np.array([0.0, 0.0, 3000.0]), 2.0, 1.0,
     )  # fmt: skip

@@ -55,7 +55,7 @@ def sight_pairs(
     if fast is not None:
         f = kernel.floats
         slot, index, u, v = fast.sight_pairs(
-            f(hit), f(slope), f(scan.direction[pixels]), kernel.ints(which),
+            f(hit), f(slope), scan.direction, kernel.ints(pixels), kernel.ints(which),
             f(np.broadcast_to(dh, which.shape)), kernel.bools(solid), f(half), f(bases), f(tops),
             f(centers), f(np.cos(yaws)), f(np.sin(yaws)), f(scan.camera),
             visibility.OCCLUSION_SHRINK_MM, visibility.HIGHER_MM,
