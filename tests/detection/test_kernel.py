@@ -15,6 +15,7 @@ from scipy.signal import fftconvolve
 from edge.detection import DEFAULT_PARAMS, DetectionParams, detect
 from edge.detection.shared.frame import fit_floor_plane, plane_scores, refine_plane
 from edge.detection.shared.geometry import ModelGeometry, nominal_pose, place
+from edge.detection.shared.heights import probe_heights
 from edge.detection.shared.visibility import discard_above_cloud, plane_hits
 from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
@@ -366,6 +367,28 @@ def test_compiled_rim_heights_equal_numpy() -> None:
         slow = rim_heights(group, 4, u, v, z, sigma, half)
     assert np.isfinite(slow[:3]).all() and np.isnan(slow[3])
     np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)
+
+
+def test_compiled_probe_heights_equal_numpy() -> None:
+    """Faces at the heights their points show, and some thought 60 mm off (remeasured, moved
+    to the surface there, or kept): the compiled probe gives numpy's heights."""
+    from edge.detection.subpixel import _PROBE_CONSTANTS  # noqa: PLC0415
+    from edge.detection.subpixel import compiled as kernels  # noqa: PLC0415
+
+    changed = 0
+    for scene, _ in scenes():
+        scan, _, faces, centers, yaws, present = fit_inputs(scene)
+        solid = np.flatnonzero(scan.usable & ~scan.flying)
+        which = np.flatnonzero(present)
+        guess = faces.height.copy()
+        guess[which[::2]] += 60.0
+        args = (scan.xy[solid], scan.height[solid], scan.slopes(solid), centers, yaws,
+                faces.half, guess, faces.base, which, 8.0, scan.sigma[solid])  # fmt: skip
+        slow = probe_heights(*args)
+        fast = kernels.probe_heights(*args, _PROBE_CONSTANTS)
+        np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)
+        changed += int((np.abs(slow - guess) > 1.0).sum())
+    assert changed > 10
 
 
 def test_no_detection_compiles_anything() -> None:

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from edge.detection.params import DEFAULT_PARAMS, DetectionParams, RefineParams
+from edge.detection.shared import heights as height_probe
 from edge.detection.shared.blobs import UnexplainedBlob, faces_under
 from edge.detection.shared.diagnostics import (
     Clock,
@@ -60,6 +61,16 @@ from edge.result import Detection
 
 # A face that moved this far in the fine fit gets a second round (mm).
 ROUND_AGAIN_MM = 15.0
+# probe_heights' constants in the order its compiled equal takes them.
+_PROBE_CONSTANTS = np.array(
+    [
+        height_probe.PROBE_INSET_MM, height_probe.MIN_PROBE_POINTS, height_probe.NOISE_SIGMAS,
+        height_probe.KEEP_SHARE, height_probe.REMEASURE_MM, height_probe.FLAT_SHARE,
+        height_probe.FILL_SHARE, height_probe.RING_GAP_MM, height_probe.RING_WIDTH_MM,
+        height_probe.RING_SHARE,
+    ],
+    dtype=float,
+)  # fmt: skip
 
 
 def detect(frame: Frame, model: PalletModel, params: DetectionParams = DEFAULT_PARAMS) -> Detection:
@@ -110,10 +121,18 @@ def face_heights(
     centers, yaws = (a[0] for a in place(geom, load.pose.as_array()[None]))
     solid = np.flatnonzero(scan.usable & ~scan.flying)
     which = np.flatnonzero(geom.visible & load.kept & (faces.level >= 0))
+    tolerance = params.refine.face_tolerance_mm
+    fast = kernel.compiled()
+    if fast is not None:
+        out: FloatArray = fast.probe_heights(
+            scan.xy[solid], scan.height[solid], scan.slopes(solid), centers, yaws, geom.half,
+            kernel.floats(faces.height), kernel.floats(geom.bases), which, tolerance,
+            scan.sigma[solid], _PROBE_CONSTANTS,
+        )  # fmt: skip
+        return out
     return probe_heights(
         scan.xy[solid], scan.height[solid], scan.slopes(solid), centers, yaws, geom.half,
-        faces.height, geom.bases, which, params.refine.face_tolerance_mm, scan.sigma[solid],
-        kernel.local,
+        faces.height, geom.bases, which, tolerance, scan.sigma[solid], kernel.local,
     )  # fmt: skip
 
 

@@ -1083,3 +1083,63 @@ def ground_rays(cam, valid, usable, cols, rotation, camera):  # type: ignore[no-
                 else:
                     height[p] = g
     return np.array([a, c]), direction, ray_length, xy, height
+
+
+@numba.njit(cache=True, nogil=True)
+def probe_heights(
+    xy, z, slopes, centers, yaws, half, heights, bases, which, tolerance, sigma, consts
+):  # type: ignore[no-untyped-def]  # fmt: skip
+    """:func:`edge.detection.shared.heights.probe_heights` face by face (``sigma`` given).
+
+    ``consts``: PROBE_INSET_MM, MIN_PROBE_POINTS, NOISE_SIGMAS, KEEP_SHARE, REMEASURE_MM,
+    FLAT_SHARE, FILL_SHARE, RING_GAP_MM, RING_WIDTH_MM, RING_SHARE.
+    """
+    inset_mm, min_points, noise_sigmas, keep_share = consts[0], consts[1], consts[2], consts[3]
+    remeasure, flat_share, fill_share = consts[4], consts[5], consts[6]
+    ring_gap, ring_width, ring_share = consts[7], consts[8], consts[9]
+    out = heights.copy()
+    p_n = z.size
+    if which.size == 0 or p_n == 0:
+        return out
+    pts = np.empty(p_n, dtype=np.intp)
+    for i in which:
+        c, s = math.cos(yaws[i]), math.sin(yaws[i])
+        iu, iv = max(half[i, 0] - inset_mm, 0.0), max(half[i, 1] - inset_mm, 0.0)
+        m = 0
+        for p in range(p_n):
+            dx, dy = xy[p, 0] - centers[i, 0], xy[p, 1] - centers[i, 1]
+            if abs(c * dx + s * dy) <= iu and abs(-s * dx + c * dy) <= iv:
+                pts[m] = p
+                m += 1
+        if m < min_points:
+            continue
+        zi = z[pts[:m]]
+        tol = max(tolerance, noise_sigmas * np.median(sigma[pts[:m]]))
+        on = np.abs(zi - heights[i]) <= tol
+        if on.mean() >= keep_share:
+            measured = np.median(zi[on])
+            if abs(measured - heights[i]) > remeasure:
+                out[i] = measured
+            continue
+        top = np.median(zi)
+        flat = np.abs(zi - top) <= tol
+        if flat.mean() < flat_share or top <= bases[i] + tol:
+            continue
+        would = 0
+        ring, ring_on = 0, 0
+        for p in range(p_n):
+            hx = xy[p, 0] + (top - z[p]) * slopes[p, 0] - centers[i, 0]
+            hy = xy[p, 1] + (top - z[p]) * slopes[p, 1] - centers[i, 1]
+            if abs(c * hx + s * hy) <= iu and abs(-s * hx + c * hy) <= iv:
+                would += 1
+            dx, dy = xy[p, 0] - centers[i, 0], xy[p, 1] - centers[i, 1]
+            gap = max(abs(c * dx + s * dy) - half[i, 0], abs(-s * dx + c * dy) - half[i, 1])
+            if ring_gap <= gap <= ring_width:
+                ring += 1
+                ring_on += abs(z[p] - top) <= tol
+        if flat.sum() < fill_share * max(would, 1):
+            continue
+        if ring > 0 and ring_on / ring > ring_share:
+            continue
+        out[i] = np.median(zi[flat])
+    return out

@@ -178,6 +178,7 @@ def _warm(compiled: Any) -> None:
     compiled.rim_heights(i, 1, f, f, f, f + 1.0, half, 3.0, 20.0, 3.0, 0.5)
     yes2 = np.ones(2, dtype=np.bool_)
     compiled.ground_rays(cloud[:2].copy(), yes2, yes2, 2, np.eye(3), np.zeros(3))
+    compiled.probe_heights(two, f, two, two, f, half, f, f, i, 2.5, f + 1.0, np.zeros(10))
     img = np.zeros((2, 2))
     compiled.neighbour_extremes(img)
     compiled.neighbourhood(img, img)
