@@ -55,7 +55,9 @@ def test_package_holds_the_appliance_and_its_maintainer_scripts() -> None:
     assert first.name == f"edge_{version}-1_{field(first, 'Architecture')}.deb"
     assert field(second, "Version") == f"{version}-2"
     depends = field(first, "Depends")
-    python = run("/usr/bin/python3", "-c", "import sys; print('python%d.%d' % sys.version_info[:2])")
+    python = run(
+        "/usr/bin/python3", "-c", "import sys; print('python%d.%d' % sys.version_info[:2])"
+    )
     for needed in [python.stdout.strip(), "libc6 (>=", "libsystemd0", "adduser"]:
         assert needed in depends, depends
     listing = run(tool("dpkg-deb"), "--contents", first).stdout
@@ -172,9 +174,7 @@ def machine() -> Iterator[None]:
     try:
         yield
     finally:
-        subprocess.run(
-            ["dpkg", "--purge", "edge"], capture_output=True, env=DPKG_ENV, timeout=300
-        )
+        subprocess.run(["dpkg", "--purge", "edge"], capture_output=True, env=DPKG_ENV, timeout=300)
         if not had_user and user_exists("edge"):
             subprocess.run(["deluser", "--quiet", "--system", "edge"], capture_output=True)
         if not had_group and group_exists("edge"):
@@ -314,4 +314,6 @@ def test_lintian_finds_nothing_left_unexplained(lintian: Lint) -> None:
     others = [line for line in lines if not line.startswith(("O: ", "N: ")) and line != root]
     assert code in (0, 2) and not others, others[:20]
     overridden = {line.split()[2] for line in lines if line.startswith("O: ")}
-    assert "dir-or-file-in-opt" in overridden  # our decision; the rest: deploy/debian/lintian-overrides
+    assert (
+        "dir-or-file-in-opt" in overridden
+    )  # our decision; the rest: deploy/debian/lintian-overrides

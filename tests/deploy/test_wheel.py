@@ -53,7 +53,12 @@ def test_the_wheel_carries_code_data_and_its_revision() -> None:
     tree |= {f"edge/{folder}/__init__.py" for folder in ("plc_maps", "configs")}
     modules = {n for n in names if n.endswith(".py")}
     assert modules == tree, (sorted(tree - modules)[:5], sorted(modules - tree)[:5])
-    for data in ["plc_maps/modbus.yaml", "plc_maps/s7.yaml", "configs/demo.yaml", "configs/cell.yaml"]:
+    for data in [
+        "plc_maps/modbus.yaml",
+        "plc_maps/s7.yaml",
+        "configs/demo.yaml",
+        "configs/cell.yaml",
+    ]:
         assert f"edge/{data}" in names
     assert not any(n.startswith(("plc_maps/", "configs/", "tests/", "deploy/")) for n in names)
     built = recorded_build(wheel())

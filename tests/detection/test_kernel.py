@@ -13,7 +13,12 @@ import pytest
 from scipy.signal import fftconvolve
 
 from edge.detection import DEFAULT_PARAMS, DetectionParams, detect
-from edge.detection.shared.frame import fit_floor_plane, plane_scores, refine_plane
+from edge.detection.shared.frame import (
+    fit_floor_plane,
+    plane_scores,
+    planes_through,
+    refine_plane,
+)
 from edge.detection.shared.geometry import ModelGeometry, nominal_pose, place
 from edge.detection.shared.heights import probe_heights
 from edge.detection.shared.visibility import discard_above_cloud, plane_hits
@@ -262,6 +267,11 @@ def test_compiled_floor_plane_scores_and_refit_equal_numpy() -> None:
     normals = rng.normal(0, 0.05, (40, 3)) + [0.0, 0.0, -1.0]
     normals /= np.linalg.norm(normals, axis=1)[:, None]
     offsets = np.median(cloud[:, 2]) + rng.normal(0, 200, 40)
+    idx = rng.integers(0, len(cloud), (48, 3))
+    drawn = kernels.plane_hypotheses(cloud, idx, 0.95), planes_through(cloud, idx, 0.95)
+    assert 5 < drawn[1][0].shape[0] < 48  # some hypotheses tilted too far, some not
+    for a, b in zip(*drawn, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
     fast = kernels.plane_scores(cloud, normals, offsets, 10.0, 30.0)
     slow = plane_scores(cloud, normals, offsets, 10.0, 30.0)
     assert slow[0].max() > 100 and 0 < slow[1].mean() < 1  # some planes hold many points

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from edge.detection import DEFAULT_PARAMS, detect
+from edge.detection.subpixel import kernel
 from edge.frame import Frame, make_frame
 from edge.model import PalletModel, Parcel
 from edge.result import Detection, ReasonCode, Verdict
@@ -58,6 +59,9 @@ def failures_among(seeds: range) -> list[str]:
 
 
 def test_a_thousand_random_loads_give_a_result_in_both_pipelines() -> None:
+    # The edge pipeline as the appliance runs it: compiled (loaded before the workers fork;
+    # test_kernel.py holds the numpy path to it).
+    assert kernel.load(), kernel.unavailable()
     # The suite runs one test at a time: this one, the longest, uses every core.
     workers = max(1, min(4, os.cpu_count() or 1))
     step = len(PROPERTY_SEEDS) // workers + 1

@@ -130,21 +130,23 @@ def model_rays(fit: tuple[float, float, float, float], rows: int, cols: int) -> 
     return np.stack([a * col + b, c * r + d, np.ones(rows * cols)], axis=1)
 
 
-# Count, for planes (normals (M, 3), offsets (M,)), the points (K, 3) within a threshold of
-# each and the share beyond it by a distance: (inliers (M,), beyond (M,)).
-PlaneScores = Callable[
-    [FloatArray, FloatArray, FloatArray, float, float], tuple[NDArray[np.intp], FloatArray]
-]
-# A plane refined on the points within a threshold of it (see refine_plane).
-PlaneRefit = Callable[[FloatArray, FloatArray, float, float], tuple[FloatArray, float, int] | None]
+@dataclass(frozen=True)
+class PlaneMath:
+    """The arithmetic of :func:`fit_floor_plane`: numpy (:data:`NUMPY_PLANES`) or compiled
+    equals (the sub-pixel pipeline's kernels), each with the signature of the numpy one."""
+
+    through: Callable[[FloatArray, NDArray[np.intp], float], tuple[FloatArray, FloatArray]]
+    scores: Callable[
+        [FloatArray, FloatArray, FloatArray, float, float], tuple[NDArray[np.intp], FloatArray]
+    ]
+    refit: Callable[[FloatArray, FloatArray, float, float], tuple[FloatArray, float, int] | None]
 
 
 def fit_floor_plane(
     points: FloatArray,
     params: PreprocessParams,
     rng: np.random.Generator,
-    scores: PlaneScores | None = None,
-    refit: PlaneRefit | None = None,
+    arithmetic: PlaneMath | None = None,
 ) -> tuple[FloatArray, float, int] | None:
     """RANSAC floor plane in the camera frame.
 
@@ -160,12 +162,10 @@ def fit_floor_plane(
     -------
     (normal, offset, inlier count) with ``normal . p + offset = 0`` for floor
     points and the normal pointing towards the camera (so ``offset`` is the
-    camera's height above the floor, mm), or None. ``scores`` and ``refit``: how
-    hypotheses are scored and the best one refined (default :func:`plane_scores`,
-    :func:`refine_plane`; the sub-pixel pipeline passes compiled equals).
+    camera's height above the floor, mm), or None. ``arithmetic``: how planes are
+    drawn, scored and refined (default numpy, :data:`NUMPY_PLANES`).
     """
-    scores = scores or plane_scores
-    refit = refit or refine_plane
+    arithmetic = arithmetic or NUMPY_PLANES
     n = len(points)
     if n < 3:
         return None
@@ -173,18 +173,23 @@ def fit_floor_plane(
     if len(far) < 3:
         return None
     score = points if n <= MAX_SCORE_POINTS else points[rng.choice(n, MAX_SCORE_POINTS, False)]
-    normals, offsets = _hypotheses(far, params, rng)
+    # Planes through random point triples of the far half (drawn here, so that every
+    # arithmetic draws the same).
+    idx = rng.integers(0, len(far), size=(params.ransac_iterations, 3))
+    normals, offsets = arithmetic.through(far, idx, float(np.cos(np.radians(params.max_tilt_deg))))
     if len(normals) == 0:
         return None
     threshold = params.floor_threshold_mm
-    inliers, beyond = scores(score, normals, offsets, threshold, BEYOND_FACTOR * threshold)
+    inliers, beyond = arithmetic.scores(
+        score, normals, offsets, threshold, BEYOND_FACTOR * threshold
+    )
     inliers = np.where(beyond <= params.max_beyond_fraction, inliers, -1)
     best = int(np.argmax(inliers))
     if inliers[best] < 3:
         return None
     normal, offset = normals[best], float(offsets[best])
     for _ in range(REFINE_ROUNDS):
-        plane = refit(points, normal, offset, params.floor_threshold_mm)
+        plane = arithmetic.refit(points, normal, offset, params.floor_threshold_mm)
         if plane is None:
             return None
         normal, offset, _ = plane
@@ -200,11 +205,11 @@ def plane_scores(
     return (np.abs(dist) <= threshold).sum(axis=0), (dist < -behind).mean(axis=0)
 
 
-def _hypotheses(
-    far: FloatArray, params: PreprocessParams, rng: np.random.Generator
+def planes_through(
+    far: FloatArray, idx: NDArray[np.intp], cos_tilt: float
 ) -> tuple[FloatArray, FloatArray]:
-    """Planes through random point triples, oriented towards the camera, not tilted too far."""
-    idx = rng.integers(0, len(far), size=(params.ransac_iterations, 3))
+    """Planes through the point triples ``idx`` (M, 3) of ``far``, oriented towards the camera
+    (the origin), those whose normal lies within the tilt (``cos_tilt``) of the optical axis."""
     a, b, c = far[idx[:, 0]], far[idx[:, 1]], far[idx[:, 2]]
     normals = np.cross(b - a, c - a)
     norms = np.linalg.norm(normals, axis=1)
@@ -214,7 +219,7 @@ def _hypotheses(
     flip = np.einsum("ij,ij->i", normals, -a) < 0  # towards the camera (the origin)
     normals[flip] *= -1
     offsets = -np.einsum("ij,ij->i", normals, a)
-    upright = np.abs(normals[:, 2]) >= np.cos(np.radians(params.max_tilt_deg))
+    upright = np.abs(normals[:, 2]) >= cos_tilt
     return normals[upright], offsets[upright]
 
 
@@ -230,6 +235,9 @@ def refine_plane(
     _, _, vt = np.linalg.svd(inl - centroid, full_matrices=False)
     normal = vt[2] if np.dot(vt[2], -centroid) > 0 else -vt[2]
     return normal, -float(normal @ centroid), int(sel.sum())
+
+
+NUMPY_PLANES = PlaneMath(planes_through, plane_scores, refine_plane)
 
 
 def ground_transform(normal: FloatArray, offset: float) -> tuple[FloatArray, FloatArray]:

@@ -1143,3 +1143,30 @@ def probe_heights(
             continue
         out[i] = np.median(zi[flat])
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def plane_hypotheses(far, idx, cos_tilt):  # type: ignore[no-untyped-def]
+    """:func:`~edge.detection.shared.frame.planes_through` for the drawn triples ``idx`` (M, 3):
+    planes through them, towards the camera (the origin), not tilted beyond ``cos_tilt``."""
+    m_n = idx.shape[0]
+    normals = np.empty((m_n, 3))
+    offsets = np.empty(m_n)
+    m = 0
+    for h in range(m_n):
+        a, b, c = far[idx[h, 0]], far[idx[h, 1]], far[idx[h, 2]]
+        u0, u1, u2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        v0, v1, v2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+        n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+        norm = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        if not norm > 1e-9:
+            continue
+        n0, n1, n2 = n0 / norm, n1 / norm, n2 / norm
+        if n0 * -a[0] + n1 * -a[1] + n2 * -a[2] < 0:
+            n0, n1, n2 = -n0, -n1, -n2
+        if not abs(n2) >= cos_tilt:
+            continue
+        normals[m, 0], normals[m, 1], normals[m, 2] = n0, n1, n2
+        offsets[m] = -(n0 * a[0] + n1 * a[1] + n2 * a[2])
+        m += 1
+    return normals[:m].copy(), offsets[:m].copy()

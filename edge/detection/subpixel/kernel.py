@@ -163,6 +163,7 @@ def _warm(compiled: Any) -> None:
     compiled.slopes(down, i)
     compiled.footprints(3000.0, np.eye(3), np.ones(2), down, i, f)
     cloud = np.array([[0.0, 0.0, 3000.0], [1.0, 0.0, 3000.0], [0.0, 1.0, 3000.0]])
+    compiled.plane_hypotheses(cloud, np.array([[0, 1, 2]]), 0.9)
     compiled.plane_scores(cloud, down, f, 10.0, 30.0)
     compiled.refine_plane(cloud, down[0].copy(), -3000.0, 10.0)
     compiled.wall_points(

@@ -26,14 +26,15 @@ from numpy.typing import NDArray
 
 from edge.detection.params import PreprocessParams, RefineParams
 from edge.detection.shared.frame import (
+    NUMPY_PLANES,
     FrameFailure,
     FrameStats,
+    PlaneMath,
     fit_floor_plane,
     floor_failure,
     frame_counts,
     ground_transform,
     line_fit,
-    refine_plane,
     too_few_valid,
 )
 from edge.detection.shared.heights import NOISE_SIGMAS
@@ -228,12 +229,16 @@ def floor_plane(
         else points[rng.choice(len(points), params.ransac_points, replace=False)]
     )
     fast = kernel.compiled()
-    scores, refit = (None, refine_plane) if fast is None else (fast.plane_scores, _compiled_refit)
+    arithmetic = (
+        NUMPY_PLANES
+        if fast is None
+        else PlaneMath(fast.plane_hypotheses, fast.plane_scores, _compiled_refit)
+    )
     hypotheses = replace(pre, ransac_iterations=params.ransac_iterations)
-    plane = fit_floor_plane(sample, hypotheses, rng, scores, refit)
+    plane = fit_floor_plane(sample, hypotheses, rng, arithmetic)
     if plane is None:
         return None
-    refined = refit(points, plane[0], plane[1], pre.floor_threshold_mm)
+    refined = arithmetic.refit(points, plane[0], plane[1], pre.floor_threshold_mm)
     if refined is None:
         return plane[0], plane[1], 0
     normal, offset, _ = refined
