@@ -26,7 +26,7 @@ from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
 from edge.detection.subpixel.faces import fit_faces, moment_poses
 from edge.detection.subpixel.levels import build_levels
-from edge.detection.subpixel.load import CELL_MM, _observed, _raster
+from edge.detection.subpixel.load import CELL_MM, _correlate, _observed, _raster
 from edge.detection.subpixel.rim import rim_heights
 from edge.detection.subpixel.scan import Scan, scan_frame
 from edge.detection.subpixel.sight import sight_pairs
@@ -182,7 +182,8 @@ def test_compiled_sight_pairs_equal_numpy() -> None:
 
 def test_compiled_level_score_equals_the_fft_correlation() -> None:
     """Every level of the load-space scenes, the faces turned and shifted off their pixels:
-    the compiled raster, binning and run sums against _raster, _observed and fftconvolve."""
+    the compiled raster, binning and run sums, and the numpy path's FFT, against _raster,
+    _observed and scipy's fftconvolve."""
     from edge.detection.subpixel import compiled as kernels  # noqa: PLC0415
 
     rng = np.random.default_rng(9)
@@ -210,6 +211,8 @@ def test_compiled_level_score_equals_the_fft_correlation() -> None:
             assert covered == pytest.approx(observed.sum(), rel=1e-12)
             assert slow.max() > 0.5 * covered  # the faces lie over many of their pixels
             np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-6 * slow.max())
+            ours = _correlate(observed, template)  # the numpy path's, on numpy's FFT
+            np.testing.assert_allclose(ours, slow, rtol=0, atol=1e-6 * slow.max())
             checked += 1
     assert checked >= 10
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import fftconvolve
 
 from edge.detection.params import DetectionParams
 from edge.detection.shared.geometry import LoadPose, ModelGeometry, place
@@ -229,7 +228,7 @@ def load_translation(
         else:
             template = _raster(centers[mine], geom.half[mine], yaws[mine], lo, shape)
             observed = _observed(lv, lo - margin * CELL_MM, shape + 2 * margin)
-            term = fftconvolve(observed, template[::-1, ::-1], mode="valid")
+            term = _correlate(observed, template)
             seen_area, cells = observed.sum(), template.sum()
         score += term
         covered += seen_area
@@ -244,6 +243,19 @@ def load_translation(
     best = np.flatnonzero(flat == flat.max())
     dx, dy = shift[best[np.argmin(distance[best])]]
     return LoadPose(start.x + float(dx), start.y + float(dy), start.yaw)
+
+
+def _correlate(observed: FloatArray, template: FloatArray) -> FloatArray:
+    """``observed`` summed under ``template`` at every shift that keeps it inside ('valid').
+
+    numpy's FFT: scipy.signal's fftconvolve would cost a one-frame ``edge detect`` the
+    import of scipy.signal (more than the rest of the detection's imports together).
+    """
+    (o0, o1), (t0, t1) = observed.shape, template.shape
+    size = (o0 + t0 - 1, o1 + t1 - 1)
+    spectrum = np.fft.rfft2(observed, size) * np.fft.rfft2(template[::-1, ::-1], size)
+    full: FloatArray = np.fft.irfft2(spectrum, size)
+    return full[t0 - 1 : o0, t1 - 1 : o1]
 
 
 def _raster(
