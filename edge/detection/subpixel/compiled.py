@@ -35,6 +35,10 @@ import numpy as np
 
 from edge.detection.subpixel.gauss_newton import DAMPING, DAMPING_FLOOR
 
+# The eight neighbours' row and column offsets, in the order of scan._OFFSETS.
+_NEIGHBOUR_ROW = np.array([-1, -1, -1, 0, 0, 1, 1, 1])
+_NEIGHBOUR_COL = np.array([-1, 0, 1, -1, 1, -1, 0, 1])
+
 
 @numba.njit(cache=True, inline="always")
 def _trapezoid(x: float, a: float, b: float) -> tuple[float, float]:
@@ -601,16 +605,15 @@ def neighbour_extremes(img):  # type: ignore[no-untyped-def]
     for r in range(rows):
         for c in range(cols):
             lo, hi = np.nan, np.nan
-            for dr in range(-1, 2):
-                for dc in range(-1, 2):
-                    rr, cc = r + dr, c + dc
-                    if (dr == 0 and dc == 0) or not (0 <= rr < rows and 0 <= cc < cols):
-                        continue
-                    x = img[rr, cc]
-                    if math.isnan(x):
-                        continue
-                    lo = x if math.isnan(lo) else min(lo, x)
-                    hi = x if math.isnan(hi) else max(hi, x)
+            for j in range(8):
+                rr, cc = r + _NEIGHBOUR_ROW[j], c + _NEIGHBOUR_COL[j]
+                if not (0 <= rr < rows and 0 <= cc < cols):
+                    continue
+                x = img[rr, cc]
+                if math.isnan(x):
+                    continue
+                lo = x if math.isnan(lo) else min(lo, x)
+                hi = x if math.isnan(hi) else max(hi, x)
             near[r * cols + c] = lo
             far[r * cols + c] = hi
     return near, far
@@ -638,19 +641,11 @@ def neighbourhood(height, amplitude):  # type: ignore[no-untyped-def]
             p = r * cols + c
             nb_h[0, p] = height[r, c]
             nb_a[0, p] = amplitude[r, c]
-            j = 1
-            for dr in range(-1, 2):
-                for dc in range(-1, 2):
-                    if dr == 0 and dc == 0:
-                        continue
-                    rr, cc = r + dr, c + dc
-                    if 0 <= rr < rows and 0 <= cc < cols:
-                        nb_h[j, p] = height[rr, cc]
-                        nb_a[j, p] = amplitude[rr, cc]
-                    else:
-                        nb_h[j, p] = np.nan
-                        nb_a[j, p] = 1.0
-                    j += 1
+            for j in range(8):
+                rr, cc = r + _NEIGHBOUR_ROW[j], c + _NEIGHBOUR_COL[j]
+                inside = 0 <= rr < rows and 0 <= cc < cols
+                nb_h[j + 1, p] = height[rr, cc] if inside else np.nan
+                nb_a[j + 1, p] = amplitude[rr, cc] if inside else 1.0
             lo_j, hi_j = 0, 0
             lo_v, hi_v = np.inf, -np.inf
             for j in range(9):
@@ -673,15 +668,10 @@ def neighbour_flags(flags):  # type: ignore[no-untyped-def]
     out = np.zeros((8, rows * cols), dtype=np.bool_)
     for r in range(rows):
         for c in range(cols):
-            j = 0
-            for dr in range(-1, 2):
-                for dc in range(-1, 2):
-                    if dr == 0 and dc == 0:
-                        continue
-                    rr, cc = r + dr, c + dc
-                    if 0 <= rr < rows and 0 <= cc < cols:
-                        out[j, r * cols + c] = flags[rr, cc]
-                    j += 1
+            for j in range(8):
+                rr, cc = r + _NEIGHBOUR_ROW[j], c + _NEIGHBOUR_COL[j]
+                if 0 <= rr < rows and 0 <= cc < cols:
+                    out[j, r * cols + c] = flags[rr, cc]
     return out
 
 
