@@ -56,7 +56,7 @@ def load(cache_dir: Path | None = None) -> bool:
     try:
         import numba
 
-        here = Path(__file__).parent
+        here = Path(__file__).parent / "compiled"  # where numba keeps its cache, if it may
         own = here / "__pycache__"
         writable = os.access(own if own.exists() else here, os.W_OK)
         if cache_dir is not None and not writable and not numba.config.CACHE_DIR:  # type: ignore[attr-defined]
