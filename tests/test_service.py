@@ -382,6 +382,31 @@ def test_the_watchdog_is_fed_only_after_ready_however_slow_the_start_up(
     assert "READY=1" not in sent_before_load and "WATCHDOG=1" not in sent_before_load
 
 
+def test_the_plc_side_peer_starts_once_the_kernels_are_loaded(
+    rig: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The demo's robot triggers as soon as it runs and gives up on a job after 30 s: a cold
+    # compile (about 40 s) before it would cost its first job.
+    events: list[str] = []
+
+    def compiling(cache_dir: Path | None = None) -> bool:
+        events.append("kernels")
+        return True
+
+    @contextmanager
+    def robot(link: object) -> Iterator[None]:
+        events.append("robot")
+        yield
+
+    monkeypatch.setattr("edge.service.kernel.load", compiling)
+    service = make_service(rig, plc_peer=robot)
+    serving = Serving(service)
+    wait_until(lambda: service.started, "started")
+    service.handle_exit(signal.SIGTERM, None)
+    assert serving.join() == EXIT_OK
+    assert events == ["kernels", "robot"]
+
+
 def test_a_signal_while_the_kernels_compile_stops_without_announcing_ready(
     rig: Rig, notify: NotifySocket, monkeypatch: pytest.MonkeyPatch
 ) -> None:
