@@ -145,16 +145,20 @@ class Service:
         return EXIT_FORCED if self.force_exit else EXIT_OK
 
     def startup(self) -> None:
-        """Health server, then the cell; the kernels; the PLC-side peer; READY=1, the banner."""
+        """Health server, the kernels, then the cell; the PLC-side peer; READY=1, the banner.
+
+        The kernels come before the cell: once the cell has started, the PLC sees the state
+        READY and may trigger, and a cold compile (about 40 s) would keep it waiting.
+        """
         if self.health is not None:
             self.health.start()
-        self.cell.start()
-        if self.should_exit:  # a signal while the peers were checked: stop, announce nothing
-            return
         self.warm_up()
         if self.should_exit:  # a signal while the kernels compiled
             return
-        if self.plc_peer is not None:  # (the demo's robot: its first job finds the cell ready)
+        self.cell.start()
+        if self.should_exit:  # a signal while the peers were checked: stop, announce nothing
+            return
+        if self.plc_peer is not None:
             self._peer = self.stack.enter_context(ExitStack())
             self._peer.enter_context(self.plc_peer(self.link))
         self.notifier.ready(status_line(self.cell.health()))

@@ -382,16 +382,25 @@ def test_the_watchdog_is_fed_only_after_ready_however_slow_the_start_up(
     assert "READY=1" not in sent_before_load and "WATCHDOG=1" not in sent_before_load
 
 
-def test_the_plc_side_peer_starts_once_the_kernels_are_loaded(
-    rig: Rig, monkeypatch: pytest.MonkeyPatch
+def test_the_cell_and_its_plc_side_peer_start_once_the_kernels_are_loaded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # The demo's robot triggers as soon as it runs and gives up on a job after 30 s: a cold
-    # compile (about 40 s) before it would cost its first job.
+    # Once the cell runs, the PLC reads READY and may trigger (the demo's robot at once, and
+    # it gives up on a job after 30 s): a cold compile (about 40 s) must come before.
+    rig = make_rig(tmp_path, started=False)
     events: list[str] = []
 
     def compiling(cache_dir: Path | None = None) -> bool:
         events.append("kernels")
         return True
+
+    start = rig.cell.start
+
+    def starting() -> None:
+        events.append("cell")
+        start()
+
+    rig.cell.start = starting  # type: ignore[method-assign]
 
     @contextmanager
     def robot(link: object) -> Iterator[None]:
@@ -404,7 +413,7 @@ def test_the_plc_side_peer_starts_once_the_kernels_are_loaded(
     wait_until(lambda: service.started, "started")
     service.handle_exit(signal.SIGTERM, None)
     assert serving.join() == EXIT_OK
-    assert events == ["kernels", "robot"]
+    assert events == ["kernels", "cell", "robot"]
 
 
 def test_a_signal_while_the_kernels_compile_stops_without_announcing_ready(
