@@ -29,10 +29,10 @@ watchdog with the first ping in whatever state the service is (its
 ``service_notify_message`` resets the watchdog on every ``WATCHDOG=1``), so
 an early ping would start the ``WatchdogSec=`` clock during start-up, which
 ``TimeoutStartSec=`` guards. A start-up that must compile the detection's
-kernels (a cold cache: once per installation, some 20 s) says so in
-``STATUS=`` and asks systemd for :data:`WARM_UP_BUDGET_S` more with one
-``EXTEND_TIMEOUT_USEC=``: one bounded extension, not a timer that would keep
-a hung compiler alive.
+kernels (a cold cache: once per installation, some 40 s, before the cell opens
+its PLC link) says so in ``STATUS=`` and asks systemd for
+:data:`WARM_UP_BUDGET_S` more with one ``EXTEND_TIMEOUT_USEC=``: one bounded
+extension, not a timer that would keep a hung compiler alive.
 """
 
 from __future__ import annotations
