@@ -62,14 +62,19 @@ def gn_steps(
     pm = prior_mm**-2
     pd = math.radians(prior_deg) ** -2
     max_turn = math.radians(max_step_deg)
+    cos_f = np.empty(yaws.size)
+    sin_f = np.empty(yaws.size)
     for it in range(iterations):
         blur = blur0 * max(0.0, 1.0 - it / max(iterations - sharp_steps, 1))
+        for f in range(yaws.size):  # once per face, not per pixel
+            cos_f[f] = math.cos(yaws[f])
+            sin_f[f] = math.sin(yaws[f])
         # Edge rows: the summed coverage of the faces rendering into each pixel.
         res[:n_rows] = 0.0
         for p in range(n_pairs):
             f = face[p]
-            cy = math.cos(yaws[f])
-            sy = math.sin(yaws[f])
+            cy = cos_f[f]
+            sy = sin_f[f]
             dx = hx[p] - centers[f, 0]
             dy = hy[p] - centers[f, 1]
             uu = cy * dx + sy * dy
@@ -91,8 +96,8 @@ def gn_steps(
         # Wall rows: each point's signed distance to its wall's plane, in pixels.
         for j in range(n_walls):
             f = w_face[j]
-            c = math.cos(yaws[f])
-            s = math.sin(yaws[f])
+            c = cos_f[f]
+            s = sin_f[f]
             wx = w_xy[j, 0] - centers[f, 0]
             wy = w_xy[j, 1] - centers[f, 1]
             pu = c * wx + s * wy
@@ -311,6 +316,10 @@ def face_fraction(
         top = hi + max(above_tol, noise)
         ok = usable_px[p] and not (z > top) and not (hg > top)
         on_face = z >= lo - tol
+        usable[k] = ok
+        if not ok or on_face:  # no mixing to measure: 0 off the level's pixels, 1 on a face
+            fraction[k] = 1.0 if ok else 0.0
+            continue
         high_on_face = hg >= lo - tol and hg <= hi + tol
         if has_band and high_on_face:
             hv = 0.0 if math.isnan(hg) else (1.7976931348623157e308 if hg > 1e308 else hg)
@@ -367,12 +376,5 @@ def face_fraction(
         if math.isnan(mixed):
             mixed = 0.0
         mixed = min(max(mixed, 0.0), 1.0)
-        if on_face:
-            value = 1.0
-        elif contrast < min_contrast:
-            value = 0.0
-        else:
-            value = mixed
-        usable[k] = ok
-        fraction[k] = value if ok else 0.0
+        fraction[k] = 0.0 if contrast < min_contrast else mixed
     return fraction, usable
