@@ -435,3 +435,35 @@ def test_compiled_face_fraction_equals_numpy(modulation_hz: float) -> None:
         np.testing.assert_array_equal(fast[1], slow[1])
         assert 0.05 < slow[0][slow[1]].mean() < 0.95  # faces and background both seen
         np.testing.assert_allclose(fast[0], slow[0], rtol=0, atol=1e-12)
+
+
+def test_compiled_levels_equal_numpy() -> None:
+    """Every level's fields, the load's scenes (holes where tape is, several levels mixed)."""
+    p = DEFAULT_PARAMS
+    holes = bands = mixed = 0
+    for scene, _ in scenes():
+        scan, _ = scan_frame(scene.frame, p.preprocess, p.refine)
+        assert isinstance(scan, Scan)
+        geom = ModelGeometry.from_model(scene.model)
+        nominal = nominal_pose(geom, p.placement.center_mm, p.placement.yaw_deg)
+        kept, _ = discard_above_cloud(
+            geom, scan.height[scan.usable & ~scan.flying], p.coarse.upsilon
+        )
+        seen = visible_among(geom.covered_by, kept)
+        fast, fast_faces = build_levels(scan, geom, kept, seen, nominal, p)
+        with kernel.numpy_path():
+            slow, slow_faces = build_levels(scan, geom, kept, seen, nominal, p)
+        np.testing.assert_array_equal(fast_faces.level, slow_faces.level)
+        assert len(fast) == len(slow)
+        for a, b in zip(fast, slow, strict=True):
+            assert (a.height, a.band, a.pitch) == (b.height, b.band, b.pitch)
+            for name in ("pixels", "on_face", "region", "region_usable"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), name)
+            for name in ("hit", "slope", "e_col", "e_row", "fraction", "area", "region_hit",
+                         "region_slope", "region_fraction", "holes_hit", "holes_area"):  # fmt: skip
+                np.testing.assert_allclose(getattr(a, name), getattr(b, name), 1e-12, 1e-9,
+                                           err_msg=name)  # fmt: skip
+            holes += b.holes_hit.shape[0]
+            bands += b.band[0] < b.band[1]
+            mixed += int(((b.fraction > 0) & (b.fraction < 1)).sum())
+    assert holes > 0 and bands > 0 and mixed > 0  # tape, mixed heights, edge pixels

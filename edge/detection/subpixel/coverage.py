@@ -113,19 +113,32 @@ def _compiled_fraction(
     band: tuple[float, float] | None,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """:func:`face_fraction` in one compiled pass over the pixels (:mod:`.compiled`)."""
-    f, b = kernel.floats, kernel.bools
-    k = 4 * np.pi * params.modulation_hz / SPEED_OF_LIGHT_MM_S if params.modulation_hz > 0 else 0.0
     lo, hi = (0.0, 0.0) if band is None else band
     fraction, usable = fast.face_fraction(
-        kernel.ints(pixels), f(np.broadcast_to(level, pixels.shape)), float(lo), float(hi),
-        band is not None, f(scan.height), f(scan.high), f(scan.low), f(scan.sigma),
-        b(scan.usable), f(scan.range_mm), f(scan.amp_high), f(scan.amp_low), f(scan.nb_height),
-        f(scan.nb_amp), b(scan.nb_step), f(scan.direction[:, 2]), f(scan.ray_length),
-        float(scan.camera[2]), f(np.zeros(0) if surfaces is None else surfaces), NOISE_SIGMAS,
-        float(params.face_tolerance_mm), float(params.above_tolerance_mm), float(k),
-        float(params.min_contrast_mm),
+        kernel.ints(pixels), kernel.floats(np.broadcast_to(level, pixels.shape)), float(lo),
+        float(hi), band is not None, *fraction_fields(scan), float(scan.camera[2]),
+        kernel.floats(np.zeros(0) if surfaces is None else surfaces), *fraction_constants(params),
     )  # fmt: skip
     return fraction, usable
+
+
+def fraction_fields(scan: Scan) -> tuple[Any, ...]:
+    """The scan's fields as the compiled face fraction takes them, in its order."""
+    f, b = kernel.floats, kernel.bools
+    return (
+        f(scan.height), f(scan.high), f(scan.low), f(scan.sigma), b(scan.usable),
+        f(scan.range_mm), f(scan.amp_high), f(scan.amp_low), f(scan.nb_height), f(scan.nb_amp),
+        b(scan.nb_step), f(scan.direction[:, 2]), f(scan.ray_length),
+    )  # fmt: skip
+
+
+def fraction_constants(params: RefineParams) -> tuple[float, float, float, float, float]:
+    """The compiled face fraction's constants: noise sigmas, tolerances, phase per mm, contrast."""
+    k = 4 * np.pi * params.modulation_hz / SPEED_OF_LIGHT_MM_S if params.modulation_hz > 0 else 0.0
+    return (
+        NOISE_SIGMAS, float(params.face_tolerance_mm), float(params.above_tolerance_mm), float(k),
+        float(params.min_contrast_mm),
+    )  # fmt: skip
 
 
 def _background(

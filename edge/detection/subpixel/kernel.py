@@ -154,6 +154,12 @@ def _warm(compiled: Any) -> None:
         f + 1.0, f + 1.0, nine, nine, eight, f - 1.0, f + 1.0, 3000.0, f, 2.5, 8.0, 10.0, 0.0,
         5.0,
     )  # fmt: skip
+    compiled.level_pixels(
+        i, 100.0, 100.0, 100.0, f, f + 1.0, np.array([0.0, 0.0, 3000.0]), np.eye(3), np.ones(2),
+        np.array([[0.0, 0.0, -1.0]]), np.zeros(1, dtype=np.bool_), f + 90.0, f + 100.0, f,
+        f + 1.0, yes, f + 2900.0, f + 1.0, f + 1.0, nine, nine, eight, f - 1.0, f + 1.0, f, 2.5,
+        8.0, 10.0, 0.0, 5.0,
+    )  # fmt: skip
     compiled.edge_candidates(
         two, two, f, two, f + 1.0, f, two.reshape(-1), two.reshape(-1) + 1.0, half,
         np.ones(1, dtype=np.bool_), np.zeros((1, 4)), 10.0, 10.0, 10.0, 2.0,

@@ -21,13 +21,15 @@ of them a moved parcel uncovers is explained.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from edge.detection.params import DetectionParams, RefineParams
 from edge.detection.shared.geometry import LoadPose, ModelGeometry, place
-from edge.detection.subpixel.coverage import face_fraction
+from edge.detection.subpixel import kernel
+from edge.detection.subpixel.coverage import face_fraction, fraction_constants, fraction_fields
 from edge.detection.subpixel.scan import Scan
 from edge.geometry import FloatArray, rect_corners
 
@@ -185,6 +187,12 @@ def build_levels(
         if same:
             levels.append(same[0])
             continue
+        fast = kernel.compiled()
+        if fast is not None:
+            levels.append(
+                _compiled_level(fast, scan, plane, usable, lo, hi, params.refine, surfaces, band)
+            )
+            continue
         hit, _ = scan.plane_hits(usable, np.full(usable.size, plane))
         x, y = hit[:, 0], hit[:, 1]  # (column by column: np.all(axis=1) is slow on pairs)
         inside = (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1])
@@ -193,6 +201,35 @@ def build_levels(
         )
     faces = Faces(geom.half, level, geom.tops - geom.bases, np.asarray(tops, dtype=float))
     return levels, faces
+
+
+def _compiled_level(
+    fast: Any,
+    scan: Scan,
+    height: float,
+    usable: NDArray[np.intp],
+    lo: FloatArray,
+    hi: FloatArray,
+    params: RefineParams,
+    surfaces: FloatArray,
+    band: tuple[float, float],
+) -> Level:
+    """The level of the ``usable`` pixels whose rays meet it in ``lo``..``hi``, in one call:
+    :func:`make_level` compiled (:mod:`.compiled.levels`)."""
+    f = kernel.floats
+    (
+        region, region_hit, region_slope, region_fraction, region_usable, pixels, hit, slope,
+        fraction, e_col, e_row, on_face, area, pitch, holes_hit, holes_area,
+    ) = fast.level_pixels(
+        kernel.ints(usable), float(height), float(band[0]), float(band[1]), f(lo), f(hi),
+        f(scan.camera), f(scan.rotation), f(scan.pitch), f(scan.direction),
+        kernel.bools(scan.saturated), *fraction_fields(scan), f(surfaces),
+        *fraction_constants(params),
+    )  # fmt: skip
+    return Level(
+        height, band, pixels, hit, slope, e_col, e_row, fraction, on_face, area, float(pitch),
+        region, region_hit, region_slope, region_fraction, region_usable, holes_hit, holes_area,
+    )  # fmt: skip
 
 
 def group_heights(tops: FloatArray, gap: float) -> list[tuple[float, float]]:

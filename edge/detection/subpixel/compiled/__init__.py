@@ -13,6 +13,8 @@
 - :mod:`.grid`: the scan's passes over the pixel grid (:func:`neighbour_extremes`,
   :func:`neighbourhood`, :func:`neighbour_flags`, :func:`ground_rays`) and the
   floor plane (:func:`plane_hypotheses`, :func:`plane_scores`, :func:`refine_plane`);
+- :mod:`.levels`: :func:`level_pixels`, a level's region and what its pixels
+  measure (``levels.make_level``) in one call;
 - :mod:`.measure`: the load's translation search (:func:`level_score`), the
   moments (:func:`face_moments`), the walls (:func:`wall_shadows`,
   :func:`wall_points`), rim and face heights (:func:`rim_heights`,
@@ -47,6 +49,7 @@ from edge.detection.subpixel.compiled.grid import (
     plane_scores,
     refine_plane,
 )
+from edge.detection.subpixel.compiled.levels import level_pixels
 from edge.detection.subpixel.compiled.measure import (
     face_moments,
     level_score,
@@ -71,6 +74,7 @@ __all__ = [
     "footprints",
     "gn_steps",
     "ground_rays",
+    "level_pixels",
     "level_score",
     "local",
     "neighbour_extremes",
