@@ -24,7 +24,7 @@ from edge.detection.shared.heights import probe_heights
 from edge.detection.shared.visibility import discard_above_cloud, plane_hits
 from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
-from edge.detection.subpixel.faces import fit_faces, moment_poses
+from edge.detection.subpixel.faces import edge_rows, fit_faces, moment_poses
 from edge.detection.subpixel.levels import build_levels
 from edge.detection.subpixel.load import CELL_MM, _correlate, _observed, _raster
 from edge.detection.subpixel.rim import rim_heights
@@ -467,3 +467,27 @@ def test_compiled_levels_equal_numpy() -> None:
             bands += b.band[0] < b.band[1]
             mixed += int(((b.fraction > 0) & (b.fraction < 1)).sum())
     assert holes > 0 and bands > 0 and mixed > 0  # tape, mixed heights, edge pixels
+
+
+def test_compiled_edge_rows_equal_numpy() -> None:
+    """The face fit's rows and pairs, field by field: faces moved about, some standing still,
+    every level (several levels in the mixed loads)."""
+    rng = np.random.default_rng(9)
+    levels_seen = pairs = 0
+    for scene, _ in scenes():
+        scan, levels, faces, centers, yaws, present = fit_inputs(scene)
+        centers = centers + rng.normal(0, 5, centers.shape)
+        moving = present & (rng.random(present.size) < 0.8)
+        shadows, _ = wall_shadows(scan, faces, levels, centers, yaws, present)
+        args = (levels, faces, centers, yaws, present, moving, shadows, 15.0, DEFAULT_PARAMS.refine)
+        fast = edge_rows(*args)
+        with kernel.numpy_path():
+            slow = edge_rows(*args)
+        assert fast.n_rows == slow.n_rows
+        for name in ("pair_row", "face"):
+            np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), name)
+        for name in ("hx", "hy", "ecx", "ecy", "erx", "ery", "half", "fraction"):
+            np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), 0, 1e-9, name)
+        levels_seen += len(set(faces.level[slow.face]))
+        pairs += slow.face.size
+    assert levels_seen > len(scenes()) and pairs > 1000

@@ -22,6 +22,7 @@ are first caught by the moments of the pixels each face owns
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -218,6 +219,11 @@ def edge_rows(
     params: RefineParams,
 ) -> EdgeRows:
     """The pixels within reach of a moving face's edge, level by level, and their pairs."""
+    fast = kernel.compiled()
+    if fast is not None:
+        return _compiled_edge_rows(
+            fast, levels, faces, centers, yaws, present, moving, shadows, blur, params
+        )
     parts: list[tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp], int]] = []
     fractions: list[FloatArray] = []
     n_rows = 0
@@ -262,6 +268,69 @@ def edge_rows(
     )
 
 
+def _compiled_edge_rows(
+    fast: Any,
+    levels: list[Level],
+    faces: Faces,
+    centers: FloatArray,
+    yaws: FloatArray,
+    present: NDArray[np.bool_],
+    moving: NDArray[np.bool_],
+    shadows: FloatArray,
+    blur: float,
+    params: RefineParams,
+) -> EdgeRows:
+    """:func:`edge_rows` with one compiled call a level (:mod:`.compiled.rows`)."""
+    pieces = []
+    n_rows = 0
+    for li, lv in enumerate(levels):
+        members = np.flatnonzero(present & (faces.level == li))
+        if members.size == 0 or not moving[members].any() or lv.pixels.size == 0:
+            continue
+        dh = faces.offset(members, levels)
+        piece = fast.level_edge_rows(
+            *_candidate_args(lv, faces, members, dh, centers, yaws, moving, shadows, blur, params),
+            kernel.ints(members), lv.fraction, lv.e_col, lv.e_row, n_rows,
+        )  # fmt: skip
+        n_rows += piece[-1].size
+        pieces.append(piece)
+    if not pieces:
+        empty = np.zeros(0)
+        e = np.zeros(0, dtype=np.intp)
+        return EdgeRows(0, e, e, empty, empty, empty, empty, empty, empty, np.zeros((0, 2)), empty)
+    if len(pieces) == 1:
+        return EdgeRows(n_rows, *pieces[0])
+    return EdgeRows(n_rows, *(np.concatenate(column) for column in zip(*pieces, strict=True)))
+
+
+def _candidate_args(
+    lv: Level,
+    faces: Faces,
+    members: NDArray[np.intp],
+    dh: FloatArray,
+    centers: FloatArray,
+    yaws: FloatArray,
+    moving: NDArray[np.bool_],
+    shadows: FloatArray,
+    blur: float,
+    params: RefineParams,
+) -> tuple[Any, ...]:
+    """The compiled ``edge_candidates``' arguments for one level's ``members``."""
+    pitch = lv.pitch
+    reach = pitch / 2 + blur + EDGE_SLACK_MM + params.max_step_mm
+    movers = members[moving[members]]
+    radius = np.hypot(*faces.half[movers].T)[:, None]
+    lo = (centers[movers] - radius).min(axis=0) - reach
+    hi = (centers[movers] + radius).max(axis=0) + reach
+    f = kernel.floats
+    yaw = yaws[members]
+    return (
+        lv.hit, lv.slope, f(dh), f(centers[members]), f(np.cos(yaw)), f(np.sin(yaw)), f(lo),
+        f(hi), f(faces.half[members]), kernel.bools(moving[members]), f(shadows[members]),
+        float(reach), float(pitch), float(pitch / 2 + WALL_SLACK_MM), MIN_SHADOW_MM,
+    )  # fmt: skip
+
+
 def _level_rows(
     lv: Level,
     faces: Faces,
@@ -274,7 +343,7 @@ def _level_rows(
     blur: float,
     params: RefineParams,
 ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
-    """One level's rows (indices into its pixels) and their (row, member) pairs."""
+    """One level's rows (indices into its pixels) and their (row, member) pairs (numpy path)."""
     pitch = lv.pitch
     reach = pitch / 2 + blur + EDGE_SLACK_MM + params.max_step_mm
     movers = members[moving[members]]
@@ -282,15 +351,6 @@ def _level_rows(
     lo = (centers[movers] - radius).min(axis=0) - reach
     hi = (centers[movers] + radius).max(axis=0) + reach
     half = faces.half[members]
-    fast = kernel.compiled()
-    if fast is not None:
-        f = kernel.floats
-        yaw = yaws[members]
-        return fast.edge_candidates(  # type: ignore[no-any-return]
-            lv.hit, lv.slope, f(dh), f(centers[members]), f(np.cos(yaw)), f(np.sin(yaw)),
-            f(lo), f(hi), f(half), kernel.bools(moving[members]), f(shadows[members]),
-            float(reach), float(pitch), float(pitch / 2 + WALL_SLACK_MM), MIN_SHADOW_MM,
-        )  # fmt: skip
     box = np.flatnonzero(np.all((lv.hit >= lo) & (lv.hit <= hi), axis=1))
     u, v = geometry.local_at(lv.hit[box], lv.slope[box], dh, centers[members], yaws[members])
     d_out = np.maximum(np.abs(u) - half[None, :, 0], np.abs(v) - half[None, :, 1])

@@ -1,8 +1,9 @@
 """Whether the sub-pixel pipeline's inner loops run compiled (numba) or as numpy calls.
 
 Compiled (:mod:`.compiled`), each else its numpy original: the face fit's
-Gauss-Newton steps (:mod:`.gauss_newton`); a level's face fractions
-(:func:`~.coverage.face_fraction`) and edge rows (:func:`~.faces._level_rows`);
+Gauss-Newton steps (:mod:`.gauss_newton`); a level's pixels
+(:func:`~.levels.make_level`), face fractions (:func:`~.coverage.face_fraction`)
+and edge rows (:func:`~.faces.edge_rows`);
 the scan's neighbourhoods (:mod:`.scan`) and ray methods (plane hits, slopes,
 footprints); which pixels see each face (:func:`~.sight.sight_pairs`); the
 load's translation search (:func:`~.load.load_translation`); and face
@@ -160,9 +161,9 @@ def _warm(compiled: Any) -> None:
         f + 1.0, yes, f + 2900.0, f + 1.0, f + 1.0, nine, nine, eight, f - 1.0, f + 1.0, f, 2.5,
         8.0, 10.0, 0.0, 5.0,
     )  # fmt: skip
-    compiled.edge_candidates(
+    compiled.level_edge_rows(
         two, two, f, two, f + 1.0, f, two.reshape(-1), two.reshape(-1) + 1.0, half,
-        np.ones(1, dtype=np.bool_), np.zeros((1, 4)), 10.0, 10.0, 10.0, 2.0,
+        np.ones(1, dtype=np.bool_), np.zeros((1, 4)), 10.0, 10.0, 10.0, 2.0, i, f, two, two, 0,
     )  # fmt: skip
     down = np.array([[0.0, 0.0, -1.0]])
     compiled.plane_hits(np.array([0.0, 0.0, 3000.0]), down, f + 1.0, i, f)

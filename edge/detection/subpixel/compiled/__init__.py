@@ -4,9 +4,9 @@
   arithmetic as :mod:`edge.detection.subpixel.gauss_newton` (linearise, Cauchy
   weights, normal equations, prior, damped and clipped step, the move), entry
   by entry instead of array by array; :func:`face_fraction` and
-  :func:`edge_candidates`, the numpy bodies of
+  ``fit.edge_candidates``, the numpy bodies of
   :func:`edge.detection.subpixel.coverage.face_fraction` and
-  ``faces._level_rows`` pixel by pixel;
+  ``faces._level_rows`` pixel by pixel (the latter called by :mod:`.rows` only);
 - :mod:`.rays`: the scan's ray methods (:func:`plane_hits`, :func:`slopes`,
   :func:`footprints`), face coordinates (:func:`local`), occlusion
   (:func:`rays_over_boxes`) and which pixels see each face (:func:`sight_pairs`);
@@ -15,6 +15,8 @@
   floor plane (:func:`plane_hypotheses`, :func:`plane_scores`, :func:`refine_plane`);
 - :mod:`.levels`: :func:`level_pixels`, a level's region and what its pixels
   measure (``levels.make_level``) in one call;
+- :mod:`.rows`: :func:`level_edge_rows`, a level's edge rows with each pair's
+  point, footprint and face (``faces.edge_rows``) in one call;
 - :mod:`.measure`: the load's translation search (:func:`level_score`), the
   moments (:func:`face_moments`), the walls (:func:`wall_shadows`,
   :func:`wall_points`), rim and face heights (:func:`rim_heights`,
@@ -36,7 +38,6 @@ numba keeps them in ``__pycache__`` beside these files, or where
 from __future__ import annotations
 
 from edge.detection.subpixel.compiled.fit import (
-    edge_candidates,
     face_fraction,
     gn_steps,
 )
@@ -66,14 +67,15 @@ from edge.detection.subpixel.compiled.rays import (
     sight_pairs,
     slopes,
 )
+from edge.detection.subpixel.compiled.rows import level_edge_rows
 
 __all__ = [
-    "edge_candidates",
     "face_fraction",
     "face_moments",
     "footprints",
     "gn_steps",
     "ground_rays",
+    "level_edge_rows",
     "level_pixels",
     "level_score",
     "local",
