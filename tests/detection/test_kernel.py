@@ -24,7 +24,13 @@ from edge.detection.shared.heights import probe_heights
 from edge.detection.shared.visibility import discard_above_cloud, plane_hits
 from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
-from edge.detection.subpixel.faces import edge_rows, fit_faces, moment_poses
+from edge.detection.subpixel.faces import (
+    _owned_pixels,
+    _visible_parts,
+    edge_rows,
+    fit_faces,
+    moment_poses,
+)
 from edge.detection.subpixel.levels import build_levels
 from edge.detection.subpixel.load import CELL_MM, _correlate, _observed, _raster
 from edge.detection.subpixel.rim import rim_heights
@@ -491,3 +497,36 @@ def test_compiled_edge_rows_equal_numpy() -> None:
         levels_seen += len(set(faces.level[slow.face]))
         pairs += slow.face.size
     assert levels_seen > len(scenes()) and pairs > 1000
+
+
+def test_compiled_moment_inputs_equal_numpy() -> None:
+    """Each level's face pixels and inner holes, which face owns each, and each face's visible
+    part: faces moved about (pixels change hands, some lie beyond every face's reach)."""
+    rng = np.random.default_rng(10)
+    holes = unowned = seen = 0
+    for scene, _ in scenes():
+        scan, levels, faces, centers, yaws, present = fit_inputs(scene)
+        centers = centers + rng.normal(0, 30, centers.shape)
+        for li, lv in enumerate(levels):
+            members = np.flatnonzero(present & (faces.level == li))
+            if members.size == 0:
+                continue
+            args = (scan, lv, faces, members, centers, yaws, 100.0)
+            fast = _owned_pixels(*args)
+            with kernel.numpy_path():
+                slow = _owned_pixels(*args)
+            np.testing.assert_allclose(fast[0], slow[0], 0, 1e-9)
+            np.testing.assert_allclose(fast[1], slow[1], 0, 1e-9)
+            np.testing.assert_array_equal(fast[2], slow[2])
+            np.testing.assert_array_equal(fast[3], slow[3])
+            holes += slow[0].shape[0] - int(lv.on_face.sum())
+            unowned += int((~slow[3]).sum())
+            parts = (scan, lv, faces, members, centers, yaws, present)
+            got = _visible_parts(*parts)
+            with kernel.numpy_path():
+                want = _visible_parts(*parts)
+            for (at, area), (want_at, want_area) in zip(got, want, strict=True):
+                np.testing.assert_allclose(at, want_at, 0, 1e-9)
+                assert area == pytest.approx(want_area, rel=1e-12, abs=1e-9)
+                seen += want_area > 0
+    assert holes > 0 and unowned > 0 and seen > 20

@@ -441,11 +441,19 @@ def _visible_parts(
         yaws, present,
     )  # fmt: skip
     k, sel = pairs.slot, pairs.index
-    hit = hit0[sel] + dh[k][:, None] * slope[sel]
-    area = scan.areas(pixels[sel], faces.height[which][k])
     n = len(which)
-    mass = np.bincount(k, weights=area, minlength=n)
-    at = np.stack([np.bincount(k, weights=area * hit[:, d], minlength=n) for d in (0, 1)], 1)
+    fast = kernel.compiled()
+    if fast is not None:
+        f = kernel.floats
+        at, mass = fast.visible_parts(
+            k, sel, f(hit0), f(slope), kernel.ints(pixels), f(dh), f(faces.height[which]), n,
+            float(scan.camera[2]), scan.rotation, scan.pitch, scan.direction,
+        )  # fmt: skip
+    else:
+        hit = hit0[sel] + dh[k][:, None] * slope[sel]
+        area = scan.areas(pixels[sel], faces.height[which][k])
+        mass = np.bincount(k, weights=area, minlength=n)
+        at = np.stack([np.bincount(k, weights=area * hit[:, d], minlength=n) for d in (0, 1)], 1)
     return [
         ((at[f] / mass[f], float(mass[f])) if mass[f] > 0 else (centers[i], 0.0))
         for f, i in enumerate(which)
@@ -467,6 +475,14 @@ def _owned_pixels(
     hole has no point and is taken where its ray meets the level.
     """
     half = faces.half[members]
+    fast = kernel.compiled()
+    if fast is not None:
+        f, yaw = kernel.floats, yaws[members]
+        return fast.owned_pixels(  # type: ignore[no-any-return]
+            f(scan.xy), kernel.ints(lv.pixels), kernel.bools(lv.on_face), f(lv.area),
+            f(lv.holes_hit), f(lv.holes_area), f(centers[members]), f(np.cos(yaw)),
+            f(np.sin(yaw)), f(half), float(lv.pitch), float(reach),
+        )  # fmt: skip
     # Over-exposed pixels well inside a face are tape or labels on it: they count too.
     hu, hv = kernel.local(lv.holes_hit, centers[members], yaws[members])
     h_out = np.maximum(np.abs(hu) - half[None, :, 0], np.abs(hv) - half[None, :, 1])

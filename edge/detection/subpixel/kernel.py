@@ -179,6 +179,10 @@ def _warm(compiled: Any) -> None:
     )  # fmt: skip
     compiled.wall_shadows(np.array([0.0, 0.0, 3000.0]), two, f + 1.0, f, half, f, f, i, 30.0, 1.0)
     compiled.rays_over_boxes(np.array([0.0, 0.0, 3000.0]), down, f, f + 1.0, two, half, f + 1.0, f)
+    compiled.owned_pixels(
+        two, i, yes, f + 1.0, two, f + 1.0, two, f + 1.0, f, half, 10.0, 200.0
+    )  # fmt: skip
+    compiled.visible_parts(i, i, two, two, i, f, f, 1, 3000.0, np.eye(3), np.ones(2), down)
     compiled.face_moments(
         two, f + 1.0, i, yes, i, i, two, f + 1.0, half, two.copy(), f.copy(), 10.0, 0.3,
         np.zeros(8),

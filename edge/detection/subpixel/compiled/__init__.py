@@ -15,6 +15,9 @@
   floor plane (:func:`plane_hypotheses`, :func:`plane_scores`, :func:`refine_plane`);
 - :mod:`.levels`: :func:`level_pixels`, a level's region and what its pixels
   measure (``levels.make_level``) in one call;
+- :mod:`.moments`: the moments' inputs: each face's visible part
+  (:func:`visible_parts`) and which face owns each face pixel of a level
+  (:func:`owned_pixels`);
 - :mod:`.rows`: :func:`level_edge_rows`, a level's edge rows with each pair's
   point, footprint and face (``faces.edge_rows``) in one call;
 - :mod:`.measure`: the load's translation search (:func:`level_score`), the
@@ -59,6 +62,7 @@ from edge.detection.subpixel.compiled.measure import (
     wall_points,
     wall_shadows,
 )
+from edge.detection.subpixel.compiled.moments import owned_pixels, visible_parts
 from edge.detection.subpixel.compiled.rays import (
     footprints,
     local,
@@ -82,6 +86,7 @@ __all__ = [
     "neighbour_extremes",
     "neighbour_flags",
     "neighbourhood",
+    "owned_pixels",
     "plane_hits",
     "plane_hypotheses",
     "plane_scores",
@@ -91,6 +96,7 @@ __all__ = [
     "rim_heights",
     "sight_pairs",
     "slopes",
+    "visible_parts",
     "wall_points",
     "wall_shadows",
 ]
