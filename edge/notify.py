@@ -59,6 +59,12 @@ class Notifier:
             return False
         return self._send("WATCHDOG=1")
 
+    def extend_timeout(self, seconds: float, status: str = "") -> bool:
+        """Ask for ``seconds`` more of the start-up (or stop) timeout (``EXTEND_TIMEOUT_USEC``)."""
+        return self._send(
+            f"EXTEND_TIMEOUT_USEC={int(seconds * 1e6)}", *([f"STATUS={status}"] if status else [])
+        )
+
     def stopping(self, status: str = "") -> bool:
         return self._send("STOPPING=1", *([f"STATUS={status}"] if status else []))
 

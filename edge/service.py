@@ -177,10 +177,9 @@ class Service:
         READY=1, so that no cycle pays for it; a missing kernel leaves the numpy path."""
         if self.config.detection.method != "edge":
             return
-        # Notifier has no call for EXTEND_TIMEOUT_USEC= (edge/notify.py): the raw fields.
-        self.notifier._send(
-            f"EXTEND_TIMEOUT_USEC={int(WARM_UP_BUDGET_S * 1e6)}",
-            "STATUS=loading the detection's kernels (compiling them if their cache is cold)",
+        self.notifier.extend_timeout(
+            WARM_UP_BUDGET_S,
+            "loading the detection's kernels (compiling them if their cache is cold)",
         )
         started = time.perf_counter()
         kernels = load_kernels(self.config)

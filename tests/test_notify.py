@@ -34,6 +34,8 @@ def test_fallback_sends_the_protocol_fields(listener: socket.socket) -> None:
     assert received(listener) == ["READY=1", "STATUS=3 cycles"]
     assert n.watchdog()
     assert received(listener) == ["WATCHDOG=1"]
+    assert n.extend_timeout(300, "compiling")
+    assert received(listener) == ["EXTEND_TIMEOUT_USEC=300000000", "STATUS=compiling"]
     assert n.stopping()
     assert received(listener) == ["STOPPING=1"]
 
