@@ -136,7 +136,8 @@ def wall_points(
     if which.size == 0:
         return empty, empty, np.zeros((0, 2)), np.zeros(0)
     heights = faces.height[which]
-    pitches = np.array([lv.pitch for lv in levels])[faces.level[which]]
+    level_pitch = np.array([lv.pitch for lv in levels])  # each row's pitch: its face's level's
+    pitches = level_pitch[faces.level[which]]
     tol = params.face_tolerance_mm
     px = np.flatnonzero(scan.usable)
     z = scan.height[px]
@@ -150,12 +151,7 @@ def wall_points(
             fl(np.zeros(0) if surfaces is None else surfaces), float(tol), WALL_REACH_MM,
             MIN_SHADOW_MM,
         )  # fmt: skip
-        return (
-            face,
-            edge,
-            scan.xy[px[point]],
-            np.array([lv.pitch for lv in levels])[faces.level[face]],
-        )
+        return face, edge, scan.xy[px[point]], level_pitch[faces.level[face]]
     if surfaces is not None and surfaces.size:  # points on a known surface are not on a wall
         gap = np.abs(z[:, None] - surfaces[None, :]).min(axis=1)
         px, z = px[gap > tol], z[gap > tol]
@@ -182,4 +178,4 @@ def wall_points(
         out_row.append(r)
     r = np.concatenate(out_row)
     f = np.concatenate(out_face)
-    return f, np.concatenate(out_edge), xy[r], np.array([lv.pitch for lv in levels])[faces.level[f]]
+    return f, np.concatenate(out_edge), xy[r], level_pitch[faces.level[f]]
