@@ -3,10 +3,10 @@
 - :mod:`.fit`: :func:`gn_steps`, the face fit's Gauss-Newton loop with the same
   arithmetic as :mod:`edge.detection.subpixel.gauss_newton` (linearise, Cauchy
   weights, normal equations, prior, damped and clipped step, the move), entry
-  by entry instead of array by array; :func:`face_fraction` and
-  ``fit.edge_candidates``, the numpy bodies of
-  :func:`edge.detection.subpixel.coverage.face_fraction` and
-  ``faces._level_rows`` pixel by pixel (the latter called by :mod:`.rows` only);
+  by entry instead of array by array; ``fit.edge_candidates``, the numpy body of
+  ``faces._level_rows`` pixel by pixel (called by :mod:`.rows`);
+- :mod:`.coverage`: :func:`face_fraction`, the numpy body of
+  :func:`edge.detection.subpixel.coverage.face_fraction` pixel by pixel;
 - :mod:`.rays`: the scan's ray methods (:func:`plane_hits`, :func:`slopes`,
   :func:`footprints`), face coordinates (:func:`local`), occlusion
   (:func:`rays_over_boxes`) and which pixels see each face (:func:`sight_pairs`);
@@ -40,10 +40,8 @@ numba keeps them in ``__pycache__`` beside these files, or where
 
 from __future__ import annotations
 
-from edge.detection.subpixel.compiled.fit import (
-    face_fraction,
-    gn_steps,
-)
+from edge.detection.subpixel.compiled.coverage import face_fraction
+from edge.detection.subpixel.compiled.fit import gn_steps
 from edge.detection.subpixel.compiled.grid import (
     ground_rays,
     neighbour_extremes,

@@ -1,4 +1,4 @@
-"""The face fit: its Gauss-Newton steps, the face fractions it fits to, its edge rows."""
+"""The face fit: its Gauss-Newton steps and the choice of its edge rows."""
 
 from __future__ import annotations
 
@@ -49,19 +49,15 @@ def gn_steps(
     """
     m = mov.size
     n = 3 if rigid else 3 * m
-    n_pairs = pair_row.size
     n_walls = w_face.size
     n_res = n_rows + n_walls
     res = np.empty(n_res)
     w = np.empty(n_res)
-    d_pair = np.empty((n_pairs, 3))
+    d_pair = np.empty((pair_row.size, 3))
     d_wall = np.empty((n_walls, 3))
     jac = np.empty((n_res, 3))
     hess = np.empty((n, n))
     grad = np.empty(n)
-    pm = prior_mm**-2
-    pd = math.radians(prior_deg) ** -2
-    max_turn = math.radians(max_step_deg)
     cos_f = np.empty(yaws.size)
     sin_f = np.empty(yaws.size)
     for it in range(iterations):
@@ -69,156 +65,215 @@ def gn_steps(
         for f in range(yaws.size):  # once per face, not per pixel
             cos_f[f] = math.cos(yaws[f])
             sin_f[f] = math.sin(yaws[f])
-        # Edge rows: the summed coverage of the faces rendering into each pixel.
-        res[:n_rows] = 0.0
-        for p in range(n_pairs):
-            f = face[p]
-            cy = cos_f[f]
-            sy = sin_f[f]
-            dx = hx[p] - centers[f, 0]
-            dy = hy[p] - centers[f, 1]
-            uu = cy * dx + sy * dy
-            vv = cy * dy - sy * dx
-            wu0 = abs(ecx[p] * cy + ecy[p] * sy) + blur
-            wu1 = abs(erx[p] * cy + ery[p] * sy)
-            wv0 = abs(ecy[p] * cy - ecx[p] * sy) + blur
-            wv1 = abs(ery[p] * cy - erx[p] * sy)
-            cu, du = _axis(uu, half[p, 0], wu0, wu1)
-            cv, dv = _axis(vv, half[p, 1], wv0, wv1)
-            dcu = du * cv
-            dcv = cu * dv
-            res[pair_row[p]] += cu * cv
-            d_pair[p, 0] = sy * dcv - cy * dcu
-            d_pair[p, 1] = -sy * dcu - cy * dcv
-            d_pair[p, 2] = vv * dcu - uu * dcv
-        for r in range(n_rows):
-            res[r] -= fraction[r]
-        # Wall rows: each point's signed distance to its wall's plane, in pixels.
-        for j in range(n_walls):
-            f = w_face[j]
-            c = cos_f[f]
-            s = sin_f[f]
-            wx = w_xy[j, 0] - centers[f, 0]
-            wy = w_xy[j, 1] - centers[f, 1]
-            pu = c * wx + s * wy
-            pv = c * wy - s * wx
-            sign = 1.0 if w_edge[j] % 2 == 0 else -1.0
-            k = sign / w_pitch[j]
-            if w_edge[j] < 2:
-                res[n_rows + j] = (sign * pu - w_half[j]) / w_pitch[j]
-                d_wall[j, 0] = -c * k
-                d_wall[j, 1] = -s * k
-                d_wall[j, 2] = pv * k
-            else:
-                res[n_rows + j] = (sign * pv - w_half[j]) / w_pitch[j]
-                d_wall[j, 0] = s * k
-                d_wall[j, 1] = -c * k
-                d_wall[j, 2] = -pu * k
+        _edge_residuals(
+            res, d_pair, n_rows, pair_row, face, hx, hy, ecx, ecy, erx, ery, half, fraction,
+            centers, cos_f, sin_f, blur,
+        )  # fmt: skip
+        _wall_residuals(res, d_wall, n_rows, w_face, w_edge, w_xy, w_pitch, w_half, centers,
+                        cos_f, sin_f)  # fmt: skip
         for r in range(n_res):
             t = res[r] / robust_scale
             w[r] = 1.0 / (1.0 + t * t)
         hess[:, :] = 0.0
         grad[:] = 0.0
         if rigid:
-            # One body turned about the origin: a face centre moves by (-y, x) per radian.
-            jac[:, :] = 0.0
-            for p in range(n_pairs):
-                f = face[p]
-                if slot[f] < 0:
-                    continue
-                r = pair_row[p]
-                fx, fy = centers[f, 0], centers[f, 1]
-                jac[r, 0] += d_pair[p, 0]
-                jac[r, 1] += d_pair[p, 1]
-                jac[r, 2] += d_pair[p, 2] - d_pair[p, 0] * fy + d_pair[p, 1] * fx
-            for j in range(n_walls):
-                f = w_face[j]
-                r = n_rows + j
-                fx, fy = centers[f, 0], centers[f, 1]
-                jac[r, 0] += d_wall[j, 0]
-                jac[r, 1] += d_wall[j, 1]
-                jac[r, 2] += d_wall[j, 2] - d_wall[j, 0] * fy + d_wall[j, 1] * fx
-            for r in range(n_res):
-                for a in range(3):
-                    ja = jac[r, a] * w[r]
-                    grad[a] += ja * res[r]
-                    for b in range(3):
-                        hess[a, b] += ja * jac[r, b]
+            _rigid_normal_equations(
+                hess, grad, jac, res, w, d_pair, d_wall, n_rows, pair_row, face, w_face, slot,
+                centers,
+            )  # fmt: skip
         else:
-            # The entries of one row are neighbours (pair_row is sorted): each pair of them
-            # multiplies into the block of their two faces.
-            p0 = 0
-            while p0 < n_pairs:
-                r = pair_row[p0]
-                p1 = p0
-                while p1 < n_pairs and pair_row[p1] == r:
-                    p1 += 1
-                wr = w[r]
-                for a in range(p0, p1):
-                    sa = slot[face[a]]
-                    if sa < 0:
-                        continue
-                    for k in range(3):
-                        grad[3 * sa + k] += wr * res[r] * d_pair[a, k]
-                    for b in range(p0, p1):
-                        sb = slot[face[b]]
-                        if sb < 0:
-                            continue
-                        for k in range(3):
-                            wk = wr * d_pair[a, k]
-                            for ll in range(3):
-                                hess[3 * sa + k, 3 * sb + ll] += wk * d_pair[b, ll]
-                p0 = p1
-            for j in range(n_walls):
-                sa = slot[w_face[j]]
-                if sa < 0:
-                    continue
-                r = n_rows + j
-                wr = w[r]
-                for k in range(3):
-                    grad[3 * sa + k] += wr * res[r] * d_wall[j, k]
-                    wk = wr * d_wall[j, k]
-                    for ll in range(3):
-                        hess[3 * sa + k, 3 * sa + ll] += wk * d_wall[j, ll]
-            # Each face's weak pull towards its start pose.
-            for i in range(m):
-                f = mov[i]
-                hess[3 * i, 3 * i] += pm
-                hess[3 * i + 1, 3 * i + 1] += pm
-                hess[3 * i + 2, 3 * i + 2] += pd
-                grad[3 * i] += pm * (centers[f, 0] - start[f, 0])
-                grad[3 * i + 1] += pm * (centers[f, 1] - start[f, 1])
-                grad[3 * i + 2] += pd * (yaws[f] - start[f, 2])
-        # Levenberg-Marquardt: a share of the diagonal, a tiny floor; each move clipped.
-        top = 0.0
-        for i in range(n):
-            top = max(top, hess[i, i])
-        for i in range(n):
-            hess[i, i] += DAMPING * hess[i, i] + DAMPING_FLOOR * (top + 1.0)
-        step = -np.linalg.solve(hess, grad)
-        for i in range(n // 3):
-            shift = math.hypot(step[3 * i], step[3 * i + 1])
-            scale = min(1.0, max_step_mm / max(shift, 1e-12))
-            step[3 * i] *= scale
-            step[3 * i + 1] *= scale
-            step[3 * i + 2] = min(max(step[3 * i + 2], -max_turn), max_turn)
-        if rigid:
-            c = math.cos(step[2])
-            s = math.sin(step[2])
-            for i in range(m):
-                f = mov[i]
-                x = centers[f, 0]
-                y = centers[f, 1]
-                centers[f, 0] = c * x - s * y + step[0]
-                centers[f, 1] = s * x + c * y + step[1]
-                yaws[f] += step[2]
-        else:
-            for i in range(m):
-                f = mov[i]
-                centers[f, 0] += step[3 * i]
-                centers[f, 1] += step[3 * i + 1]
-                yaws[f] += step[3 * i + 2]
+            _face_normal_equations(hess, grad, res, w, d_pair, d_wall, n_rows, pair_row, face,
+                                   w_face, slot)  # fmt: skip
+            _prior(hess, grad, mov, centers, yaws, start, prior_mm, prior_deg)
+        step = _damped_step(hess, grad, max_step_mm, math.radians(max_step_deg))
+        _move(step, rigid, mov, centers, yaws)
     return n_res
+
+
+@numba.njit(cache=True, inline="always")
+def _edge_residuals(
+    res, d_pair, n_rows, pair_row, face, hx, hy, ecx, ecy, erx, ery, half, fraction, centers,
+    cos_f, sin_f, blur,
+):  # type: ignore[no-untyped-def]  # fmt: skip
+    """Edge rows: the summed coverage of the faces rendering into each pixel, less its
+    measured share; each pair's derivatives by its face's x, y and yaw."""
+    res[:n_rows] = 0.0
+    for p in range(pair_row.size):
+        f = face[p]
+        cy = cos_f[f]
+        sy = sin_f[f]
+        dx = hx[p] - centers[f, 0]
+        dy = hy[p] - centers[f, 1]
+        uu = cy * dx + sy * dy
+        vv = cy * dy - sy * dx
+        wu0 = abs(ecx[p] * cy + ecy[p] * sy) + blur
+        wu1 = abs(erx[p] * cy + ery[p] * sy)
+        wv0 = abs(ecy[p] * cy - ecx[p] * sy) + blur
+        wv1 = abs(ery[p] * cy - erx[p] * sy)
+        cu, du = _axis(uu, half[p, 0], wu0, wu1)
+        cv, dv = _axis(vv, half[p, 1], wv0, wv1)
+        dcu = du * cv
+        dcv = cu * dv
+        res[pair_row[p]] += cu * cv
+        d_pair[p, 0] = sy * dcv - cy * dcu
+        d_pair[p, 1] = -sy * dcu - cy * dcv
+        d_pair[p, 2] = vv * dcu - uu * dcv
+    for r in range(n_rows):
+        res[r] -= fraction[r]
+
+
+@numba.njit(cache=True, inline="always")
+def _wall_residuals(
+    res, d_wall, n_rows, w_face, w_edge, w_xy, w_pitch, w_half, centers, cos_f, sin_f
+):  # type: ignore[no-untyped-def]
+    """Wall rows: each point's signed distance to its wall's plane, in pixels."""
+    for j in range(w_face.size):
+        f = w_face[j]
+        c = cos_f[f]
+        s = sin_f[f]
+        wx = w_xy[j, 0] - centers[f, 0]
+        wy = w_xy[j, 1] - centers[f, 1]
+        pu = c * wx + s * wy
+        pv = c * wy - s * wx
+        sign = 1.0 if w_edge[j] % 2 == 0 else -1.0
+        k = sign / w_pitch[j]
+        if w_edge[j] < 2:
+            res[n_rows + j] = (sign * pu - w_half[j]) / w_pitch[j]
+            d_wall[j, 0] = -c * k
+            d_wall[j, 1] = -s * k
+            d_wall[j, 2] = pv * k
+        else:
+            res[n_rows + j] = (sign * pv - w_half[j]) / w_pitch[j]
+            d_wall[j, 0] = s * k
+            d_wall[j, 1] = -c * k
+            d_wall[j, 2] = -pu * k
+
+
+@numba.njit(cache=True, inline="always")
+def _rigid_normal_equations(
+    hess, grad, jac, res, w, d_pair, d_wall, n_rows, pair_row, face, w_face, slot, centers
+):  # type: ignore[no-untyped-def]
+    """One body turned about the origin: a face centre moves by (-y, x) per radian."""
+    jac[:, :] = 0.0
+    for p in range(pair_row.size):
+        f = face[p]
+        if slot[f] < 0:
+            continue
+        r = pair_row[p]
+        fx, fy = centers[f, 0], centers[f, 1]
+        jac[r, 0] += d_pair[p, 0]
+        jac[r, 1] += d_pair[p, 1]
+        jac[r, 2] += d_pair[p, 2] - d_pair[p, 0] * fy + d_pair[p, 1] * fx
+    for j in range(w_face.size):
+        f = w_face[j]
+        r = n_rows + j
+        fx, fy = centers[f, 0], centers[f, 1]
+        jac[r, 0] += d_wall[j, 0]
+        jac[r, 1] += d_wall[j, 1]
+        jac[r, 2] += d_wall[j, 2] - d_wall[j, 0] * fy + d_wall[j, 1] * fx
+    for r in range(res.size):
+        for a in range(3):
+            ja = jac[r, a] * w[r]
+            grad[a] += ja * res[r]
+            for b in range(3):
+                hess[a, b] += ja * jac[r, b]
+
+
+@numba.njit(cache=True, inline="always")
+def _face_normal_equations(
+    hess, grad, res, w, d_pair, d_wall, n_rows, pair_row, face, w_face, slot
+):  # type: ignore[no-untyped-def]
+    """Each face alone. The entries of one row are neighbours (pair_row is sorted): each pair
+    of them multiplies into the block of their two faces."""
+    n_pairs = pair_row.size
+    p0 = 0
+    while p0 < n_pairs:
+        r = pair_row[p0]
+        p1 = p0
+        while p1 < n_pairs and pair_row[p1] == r:
+            p1 += 1
+        wr = w[r]
+        for a in range(p0, p1):
+            sa = slot[face[a]]
+            if sa < 0:
+                continue
+            for k in range(3):
+                grad[3 * sa + k] += wr * res[r] * d_pair[a, k]
+            for b in range(p0, p1):
+                sb = slot[face[b]]
+                if sb < 0:
+                    continue
+                for k in range(3):
+                    wk = wr * d_pair[a, k]
+                    for ll in range(3):
+                        hess[3 * sa + k, 3 * sb + ll] += wk * d_pair[b, ll]
+        p0 = p1
+    for j in range(w_face.size):
+        sa = slot[w_face[j]]
+        if sa < 0:
+            continue
+        r = n_rows + j
+        wr = w[r]
+        for k in range(3):
+            grad[3 * sa + k] += wr * res[r] * d_wall[j, k]
+            wk = wr * d_wall[j, k]
+            for ll in range(3):
+                hess[3 * sa + k, 3 * sa + ll] += wk * d_wall[j, ll]
+
+
+@numba.njit(cache=True, inline="always")
+def _prior(hess, grad, mov, centers, yaws, start, prior_mm, prior_deg):  # type: ignore[no-untyped-def]
+    """Each face's weak pull towards its start pose."""
+    pm = prior_mm**-2
+    pd = math.radians(prior_deg) ** -2
+    for i in range(mov.size):
+        f = mov[i]
+        hess[3 * i, 3 * i] += pm
+        hess[3 * i + 1, 3 * i + 1] += pm
+        hess[3 * i + 2, 3 * i + 2] += pd
+        grad[3 * i] += pm * (centers[f, 0] - start[f, 0])
+        grad[3 * i + 1] += pm * (centers[f, 1] - start[f, 1])
+        grad[3 * i + 2] += pd * (yaws[f] - start[f, 2])
+
+
+@numba.njit(cache=True, inline="always")
+def _damped_step(hess, grad, max_step_mm, max_turn):  # type: ignore[no-untyped-def]
+    """Levenberg-Marquardt: a share of the diagonal, a tiny floor; each move clipped."""
+    n = grad.size
+    top = 0.0
+    for i in range(n):
+        top = max(top, hess[i, i])
+    for i in range(n):
+        hess[i, i] += DAMPING * hess[i, i] + DAMPING_FLOOR * (top + 1.0)
+    step = -np.linalg.solve(hess, grad)
+    for i in range(n // 3):
+        shift = math.hypot(step[3 * i], step[3 * i + 1])
+        scale = min(1.0, max_step_mm / max(shift, 1e-12))
+        step[3 * i] *= scale
+        step[3 * i + 1] *= scale
+        step[3 * i + 2] = min(max(step[3 * i + 2], -max_turn), max_turn)
+    return step
+
+
+@numba.njit(cache=True, inline="always")
+def _move(step, rigid, mov, centers, yaws):  # type: ignore[no-untyped-def]
+    """The step applied: to the body about the origin, or to each face."""
+    if rigid:
+        c = math.cos(step[2])
+        s = math.sin(step[2])
+        for i in range(mov.size):
+            f = mov[i]
+            x = centers[f, 0]
+            y = centers[f, 1]
+            centers[f, 0] = c * x - s * y + step[0]
+            centers[f, 1] = s * x + c * y + step[1]
+            yaws[f] += step[2]
+    else:
+        for i in range(mov.size):
+            f = mov[i]
+            centers[f, 0] += step[3 * i]
+            centers[f, 1] += step[3 * i + 1]
+            yaws[f] += step[3 * i + 2]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -287,94 +342,3 @@ def edge_candidates(
         rows[n_rows] = k
         n_rows += 1
     return rows[:n_rows].copy(), pair_row[:n_pairs].copy(), pair_face[:n_pairs].copy()
-
-
-@numba.njit(cache=True, nogil=True)
-def face_fraction(
-    pixels, level, lo_band, hi_band, has_band, height, high, low, sigma, usable_px, range_mm,
-    amp_high, amp_low, nb_height, nb_amp, nb_step, dir_z, ray_length, camera_z, surfaces,
-    noise_sigmas, face_tol, above_tol, modulation_k, min_contrast,
-):  # type: ignore[no-untyped-def]  # fmt: skip
-    """:func:`~..coverage.face_fraction` pixel by pixel (``modulation_k``: phase per mm, or 0).
-
-    ``lo_band``, ``hi_band``: the level's band when ``has_band``, else each pixel's own
-    level; ``surfaces``: sorted heights (may be empty). Returns (fraction, usable).
-    """
-    k_n = pixels.size
-    n_surf = surfaces.size
-    fraction = np.zeros(k_n)
-    usable = np.zeros(k_n, dtype=np.bool_)
-    for k in range(k_n):
-        p = pixels[k]
-        z = height[p]
-        hg = high[p]
-        noise = noise_sigmas * sigma[p]
-        tol = max(face_tol, noise)
-        lev = level[k]
-        lo = lo_band if has_band else lev
-        hi = hi_band if has_band else lev
-        top = hi + max(above_tol, noise)
-        ok = usable_px[p] and not (z > top) and not (hg > top)
-        on_face = z >= lo - tol
-        usable[k] = ok
-        if not ok or on_face:  # no mixing to measure: 0 off the level's pixels, 1 on a face
-            fraction[k] = 1.0 if ok else 0.0
-            continue
-        high_on_face = hg >= lo - tol and hg <= hi + tol
-        if has_band and high_on_face:
-            hv = 0.0 if math.isnan(hg) else (1.7976931348623157e308 if hg > 1e308 else hg)
-            lev = min(max(hv, lo), hi)
-        # The surface it mixes with: the highest neighbour below the face (see _background).
-        below = lo - tol
-        best = -np.inf
-        best_j = -1
-        for j in range(8):
-            nb = nb_height[j + 1, p]
-            fits = nb < below and (nb < z - tol or (nb <= z + tol and not nb_step[j, p]))
-            if fits and (best_j < 0 or nb > best):
-                best, best_j = nb, j
-        found = best_j >= 0
-        if found:
-            background = nb_height[best_j + 1, p]
-            a_far = nb_amp[best_j + 1, p]
-        else:
-            lw = low[p]
-            background = z if math.isnan(lw) else (lw if math.isnan(z) else min(lw, z))
-            a_far = amp_low[p]
-        if n_surf > 0:
-            x = z - tol
-            idx = n_surf
-            if not math.isnan(x):
-                idx = 0
-                while idx < n_surf and surfaces[idx] < x:
-                    idx += 1
-            under = idx - 1
-            below_s = surfaces[max(under, 0)] if under >= 0 else np.nan
-            lone = not found and abs(background - z) <= tol
-            if lone and not math.isnan(below_s):
-                background = below_s
-        if math.isnan(background):
-            background = lev
-        gz = min(dir_z[p], -1e-9)
-        r_face = (lev - camera_z) / gz * ray_length[p]
-        r_back = (min(background, lev) - camera_z) / gz * ray_length[p]
-        r = range_mm[p]
-        a_near = amp_high[p] if high_on_face else a_far
-        contrast = r_back - r_face
-        if modulation_k > 0:
-            psi = min(max((r - r_face) * modulation_k, 0.0), contrast * modulation_k)
-            near_part = a_near * math.sin(psi)
-            far_part = a_far * math.sin(contrast * modulation_k - psi)
-        else:
-            near_part = a_near * max(r - r_face, 0.0)
-            far_part = a_far * max(r_back - r, 0.0)
-        total = near_part + far_part
-        if total == 0.0:
-            mixed = np.nan if far_part == 0.0 else math.copysign(np.inf, far_part)
-        else:
-            mixed = far_part / total
-        if math.isnan(mixed):
-            mixed = 0.0
-        mixed = min(max(mixed, 0.0), 1.0)
-        fraction[k] = 0.0 if contrast < min_contrast else mixed
-    return fraction, usable

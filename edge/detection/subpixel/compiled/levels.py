@@ -7,7 +7,7 @@ import math
 import numba
 import numpy as np
 
-from edge.detection.subpixel.compiled.fit import face_fraction
+from edge.detection.subpixel.compiled.coverage import face_fraction
 from edge.detection.subpixel.compiled.rays import footprints, plane_hits, slopes
 
 
