@@ -174,8 +174,8 @@ def _warm(compiled: Any) -> None:
     compiled.plane_scores(cloud, down, f, 10.0, 30.0)
     compiled.refine_plane(cloud, down[0].copy(), -3000.0, 10.0)
     compiled.wall_points(
-        two, f, i, f + 1.0, f, f + 1.0, f + 1.0, f, two, half, np.zeros((1, 4)), f, 2.5, 10.0,
-        2.0,
+        two, f, yes, i, f + 1.0, f, f + 1.0, f + 1.0, f, two, half, np.zeros((1, 4)), f, 2.5,
+        10.0, 2.0,
     )  # fmt: skip
     compiled.wall_shadows(np.array([0.0, 0.0, 3000.0]), two, f + 1.0, f, half, f, f, i, 30.0, 1.0)
     compiled.rays_over_boxes(np.array([0.0, 0.0, 3000.0]), down, f, f + 1.0, two, half, f + 1.0, f)

@@ -139,19 +139,19 @@ def wall_points(
     level_pitch = np.array([lv.pitch for lv in levels])  # each row's pitch: its face's level's
     pitches = level_pitch[faces.level[which]]
     tol = params.face_tolerance_mm
-    px = np.flatnonzero(scan.usable)
-    z = scan.height[px]
     foot = heights - visible[which].max(axis=1) + tol
     fast = kernel.compiled()
     if fast is not None:
         fl = kernel.floats
         face, edge, point = fast.wall_points(
-            scan.xy[px], z, kernel.ints(which), fl(heights), fl(foot), fl(pitches),
-            fl(np.cos(yaws)), fl(np.sin(yaws)), fl(centers), fl(faces.half), fl(shadows),
-            fl(np.zeros(0) if surfaces is None else surfaces), float(tol), WALL_REACH_MM,
-            MIN_SHADOW_MM,
+            fl(scan.xy), fl(scan.height), kernel.bools(scan.usable), kernel.ints(which),
+            fl(heights), fl(foot), fl(pitches), fl(np.cos(yaws)), fl(np.sin(yaws)), fl(centers),
+            fl(faces.half), fl(shadows), fl(np.zeros(0) if surfaces is None else surfaces),
+            float(tol), WALL_REACH_MM, MIN_SHADOW_MM,
         )  # fmt: skip
-        return face, edge, scan.xy[px[point]], level_pitch[faces.level[face]]
+        return face, edge, scan.xy[point], level_pitch[faces.level[face]]
+    px = np.flatnonzero(scan.usable)
+    z = scan.height[px]
     if surfaces is not None and surfaces.size:  # points on a known surface are not on a wall
         gap = np.abs(z[:, None] - surfaces[None, :]).min(axis=1)
         px, z = px[gap > tol], z[gap > tol]

@@ -189,10 +189,10 @@ def wall_shadows(camera, centers, cos_yaw, sin_yaw, half, heights, wall, others,
 
 @numba.njit(cache=True, nogil=True)
 def wall_points(
-    xy, z, which, heights, foot, pitches, cos_yaw, sin_yaw, centers, half, shadows, surfaces,
-    tol, reach, min_shadow,
+    xy, z, usable, which, heights, foot, pitches, cos_yaw, sin_yaw, centers, half, shadows,
+    surfaces, tol, reach, min_shadow,
 ):  # type: ignore[no-untyped-def]  # fmt: skip
-    """:func:`~..walls.wall_points`' rows over the usable points ``xy``, ``z`` (K, ...).
+    """:func:`~..walls.wall_points`' rows over the ``usable`` points ``xy``, ``z`` (P, ...).
 
     ``which`` (F,) the faces with a seen wall, their ``heights``, ``foot`` (lowest height a
     wall point may have), level ``pitches``; cos, sin, ``centers``, ``half``, ``shadows``
@@ -204,6 +204,8 @@ def wall_points(
     rows = np.empty(k_n, dtype=np.intp)
     n_rows = 0
     for k in range(k_n):
+        if not usable[k]:
+            continue
         if n_s > 0:
             gap = np.inf
             for j in range(n_s):
