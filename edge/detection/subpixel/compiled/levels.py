@@ -8,7 +8,7 @@ import numba
 import numpy as np
 
 from edge.detection.subpixel.compiled.coverage import face_fraction
-from edge.detection.subpixel.compiled.rays import footprints, plane_hits, slopes
+from edge.detection.subpixel.compiled.rays import footprints, plane_hits
 
 
 @numba.njit(cache=True, nogil=True)
@@ -29,15 +29,8 @@ def level_pixels(
     of the usable ones but the last, their (e_col, e_row, on_face, area), the
     pitch, and the holes' (hits, areas).
     """
-    every = np.full(candidates.size, height)
-    hit_all, _ = plane_hits(camera, direction, ray_length, candidates, every)
-    inside = np.empty(candidates.size, dtype=np.bool_)
-    for k in range(candidates.size):
-        x, y = hit_all[k, 0], hit_all[k, 1]
-        inside[k] = x >= box_lo[0] and x <= box_hi[0] and y >= box_lo[1] and y <= box_hi[1]
-    region = candidates[inside]
-    region_hit = hit_all[inside]
-    region_slope = slopes(direction, region)
+    region, region_hit, region_slope = _region(candidates, height, box_lo, box_hi, camera,
+                                               direction)  # fmt: skip
     h = np.full(region.size, height)
     fraction, usable = face_fraction(
         region, h, lo_band, hi_band, True, z_px, high, low, sigma, usable_px, range_mm,
@@ -45,10 +38,11 @@ def level_pixels(
         noise_sigmas, face_tol, above_tol, modulation_k, min_contrast,
     )  # fmt: skip
     kept = np.flatnonzero(usable)
-    e_col, e_row = footprints(camera[2], rotation, pitch, direction, region[kept], h[kept])
+    pixels = region[kept]
+    e_col, e_row = footprints(camera[2], rotation, pitch, direction, pixels, h[: kept.size])
     on_face = np.empty(kept.size, dtype=np.bool_)
     for k in range(kept.size):
-        z = z_px[region[kept[k]]]
+        z = z_px[pixels[k]]
         on_face[k] = z >= lo_band - face_tol and z <= hi_band + face_tol
     area = _areas(e_col, e_row)
     side = _longest(e_col, e_row)
@@ -57,10 +51,33 @@ def level_pixels(
     holes_hit, _ = plane_hits(camera, direction, ray_length, holes, hh)
     h_col, h_row = footprints(camera[2], rotation, pitch, direction, holes, hh)
     return (
-        region, region_hit, region_slope, fraction, usable, region[kept], region_hit[kept],
+        region, region_hit, region_slope, fraction, usable, pixels, region_hit[kept],
         region_slope[kept], fraction[kept], e_col, e_row, on_face, area, side, holes_hit,
         _areas(h_col, h_row),
     )  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def _region(candidates, height, box_lo, box_hi, camera, direction):  # type: ignore[no-untyped-def]
+    """The candidates whose rays meet ``z = height`` inside the box: pixels, hits, slopes
+    (as ``rays.plane_hits`` and ``rays.slopes``, in one pass)."""
+    k_n = candidates.size
+    pixels = np.empty(k_n, dtype=np.intp)
+    hit = np.empty((k_n, 2))
+    slope = np.empty((k_n, 2))
+    n = 0
+    for k in range(k_n):
+        p = candidates[k]
+        gz = min(direction[p, 2], -1e-9)
+        t = (height - camera[2]) / gz
+        x = camera[0] + t * direction[p, 0]
+        y = camera[1] + t * direction[p, 1]
+        if x >= box_lo[0] and x <= box_hi[0] and y >= box_lo[1] and y <= box_hi[1]:
+            pixels[n] = p
+            hit[n, 0], hit[n, 1] = x, y
+            slope[n, 0], slope[n, 1] = direction[p, 0] / gz, direction[p, 1] / gz
+            n += 1
+    return pixels[:n], hit[:n], slope[:n]
 
 
 @numba.njit(cache=True, inline="always")
