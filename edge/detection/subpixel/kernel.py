@@ -189,3 +189,17 @@ def _warm(compiled: Any) -> None:
         two, two, np.array([[0.0, 0.0, -1.0]]), i, i, f, yes, half, f, f + 1.0, two, f + 1.0, f,
         np.array([0.0, 0.0, 3000.0]), 2.0, 1.0,
     )  # fmt: skip
+    _warm_scan(compiled)
+
+
+def _warm_scan(compiled: Any) -> None:
+    """:func:`_warm` of :mod:`.compiled.scan`'s kernels."""
+    f, yes = np.ones(4), np.ones(4, dtype=np.bool_)
+    compiled.scan_labels(f, f, f, yes, 2, 2, 60.0, 40.0)
+    cloud = np.array([[0.0, 0.0, 3000.0], [1.0, 0.0, 3000.0], [0.0, 1.0, 3000.0]])
+    compiled.floor_far(cloud)
+    idx = np.array([[0, 1, 2]])
+    compiled.floor_fit(cloud, cloud, cloud, cloud, idx, 0.9, 10.0, 30.0, 0.1)
+    cam = np.tile(cloud[:1], (4, 1))
+    normal = np.array([0.0, 0.0, -1.0])
+    compiled.ground_scan(cam, yes, yes, ~yes, f, normal, 3000.0, 2, 20.0, np.ones(6))

@@ -26,10 +26,11 @@ from numpy.typing import NDArray
 
 from edge.detection.params import PreprocessParams, RefineParams
 from edge.detection.shared.frame import (
+    BEYOND_FACTOR,
+    MAX_SCORE_POINTS,
     NUMPY_PLANES,
     FrameFailure,
     FrameStats,
-    PlaneMath,
     fit_floor_plane,
     floor_failure,
     frame_counts,
@@ -49,6 +50,9 @@ FLOOR_BAND_MM = 30.0  # points this near the floor plane measure the range noise
 MIN_NOISE_PIXELS = 20  # fewer floor points than this: NOISE_FALLBACK_MM everywhere
 NOISE_FALLBACK_MM = 3.0
 MIN_NOISE_MM = 0.5  # no pixel is taken to be more precise than this
+_NOISE_CONSTS = np.array(
+    [NOISE_SIGMAS, FLOOR_BAND_MM, MIN_NOISE_PIXELS, NOISE_FALLBACK_MM, MAD_TO_SIGMA, MIN_NOISE_MM]
+)  # the compiled ground scan's (compiled.ground_scan)
 
 
 @dataclass(frozen=True)
@@ -181,6 +185,8 @@ def scan_frame(
     if failure is not None:
         return failure, failure.stats
     rows, cols = frame.shape
+    if kernel.compiled() is not None:
+        return _compiled_scan(frame, valid, stats, pre, params)
     z = frame.z.reshape(-1).astype(np.float64)
     cam = np.stack([frame.x.reshape(-1), frame.y.reshape(-1), z], axis=1).astype(np.float64)
     cam *= 1000.0
@@ -188,6 +194,30 @@ def scan_frame(
     stats["outliers"] = int((valid & ~usable).sum())
     solid = usable & ~flying
     plane = floor_plane(cam[solid], pre, params)
+    failure = floor_failure(stats, plane, pre)
+    if failure is not None or plane is None:
+        fail = failure or FrameFailure("no floor plane found", FrameStats(**stats))
+        return fail, fail.stats
+    scan = _ground_scan(frame, cam, valid, usable, flying, rng_mm, plane[:2], params)
+    return scan, FrameStats(**stats)
+
+
+def _compiled_scan(
+    frame: Frame,
+    valid: NDArray[np.bool_],
+    stats: dict[str, Any],
+    pre: PreprocessParams,
+    params: RefineParams,
+) -> tuple[Scan | FrameFailure, FrameStats]:
+    """:func:`scan_frame` after the valid pixels, compiled (its labels in one kernel)."""
+    rows, cols = frame.shape
+    cam, usable, flying, rng_mm, solid, spikes = kernel.compiled().scan_labels(
+        kernel.floats(frame.x.reshape(-1)), kernel.floats(frame.y.reshape(-1)),
+        kernel.floats(frame.z.reshape(-1)), kernel.bools(valid), rows, cols,
+        float(params.spike_mm), float(params.flying_step_mm),
+    )  # fmt: skip
+    stats["outliers"] = int(spikes)
+    plane = floor_plane(solid, pre, params)
     failure = floor_failure(stats, plane, pre)
     if failure is not None or plane is None:
         fail = failure or FrameFailure("no floor plane found", FrameStats(**stats))
@@ -228,12 +258,9 @@ def floor_plane(
         if len(points) <= params.ransac_points
         else points[rng.choice(len(points), params.ransac_points, replace=False)]
     )
-    fast = kernel.compiled()
-    arithmetic = (
-        NUMPY_PLANES
-        if fast is None
-        else PlaneMath(fast.plane_hypotheses, fast.plane_scores, _compiled_refit)
-    )
+    if kernel.compiled() is not None:
+        return _compiled_floor(points, sample, pre, params, rng)
+    arithmetic = NUMPY_PLANES
     hypotheses = replace(pre, ransac_iterations=params.ransac_iterations)
     plane = fit_floor_plane(sample, hypotheses, rng, arithmetic)
     if plane is None:
@@ -246,13 +273,32 @@ def floor_plane(
     return normal, offset, inliers
 
 
-def _compiled_refit(
-    points: FloatArray, normal: FloatArray, offset: float, threshold: float
+def _compiled_floor(
+    points: FloatArray,
+    sample: FloatArray,
+    pre: PreprocessParams,
+    params: RefineParams,
+    rng: np.random.Generator,
 ) -> tuple[FloatArray, float, int] | None:
-    """:func:`~edge.detection.shared.frame.refine_plane`, compiled."""
+    """:func:`floor_plane` after its sample, compiled: the draws of
+    :func:`~edge.detection.shared.frame.fit_floor_plane` (the same calls in the same order)
+    here, its arithmetic and the last least squares in a kernel."""
     fast = kernel.compiled()
-    out, off, count = fast.refine_plane(points, kernel.floats(normal), float(offset), threshold)
-    return None if count < 3 else (out, float(off), int(count))
+    n = len(sample)
+    if n < 3:
+        return None
+    far = fast.floor_far(sample)
+    if len(far) < 3:
+        return None
+    score = sample if n <= MAX_SCORE_POINTS else sample[rng.choice(n, MAX_SCORE_POINTS, False)]
+    idx = rng.integers(0, len(far), size=(params.ransac_iterations, 3))
+    threshold = float(pre.floor_threshold_mm)
+    normal, offset, inliers, found = fast.floor_fit(
+        points, kernel.floats(sample), far, kernel.floats(score), kernel.ints(idx),
+        float(np.cos(np.radians(pre.max_tilt_deg))), threshold, BEYOND_FACTOR * threshold,
+        float(pre.max_beyond_fraction),
+    )  # fmt: skip
+    return (normal, float(offset), int(inliers)) if found else None
 
 
 def _ground_scan(
@@ -268,6 +314,8 @@ def _ground_scan(
     """Every pixel's ray and point in the ground frame, with its neighbourhood's extremes."""
     rows, cols = frame.shape
     n = rows * cols
+    if kernel.compiled() is not None:
+        return _compiled_ground_scan(frame, cam, valid, usable, flying, rng_mm, plane, params)
     rotation, origin = ground_transform(*plane)
     camera = -rotation @ origin
     fast = kernel.compiled()
@@ -333,6 +381,55 @@ def _ground_scan(
         sigma=sigma,
         saturated=(frame.z == OVEREXPOSED).reshape(-1),
         flying_count=int(flying.sum()),
+    )
+
+
+def _compiled_ground_scan(
+    frame: Frame,
+    cam: FloatArray,
+    valid: NDArray[np.bool_],
+    usable: NDArray[np.bool_],
+    flying: NDArray[np.bool_],
+    rng_mm: FloatArray,
+    plane: tuple[FloatArray, float],
+    params: RefineParams,
+) -> Scan:
+    """:func:`_ground_scan` in one kernel (the ground frame, rays, neighbourhoods, noise)."""
+    rows, cols = frame.shape
+    amplitude = (
+        np.ones(rows * cols)
+        if frame.amplitude is None
+        else np.maximum(frame.amplitude.reshape(-1).astype(np.float64), MIN_AMPLITUDE)
+    )
+    out = kernel.compiled().ground_scan(
+        cam, kernel.bools(valid), usable, flying, amplitude, kernel.floats(plane[0]),
+        float(plane[1]), cols, float(params.face_tolerance_mm), _NOISE_CONSTS,
+    )  # fmt: skip
+    rotation, camera, pitch, direction, ray_length, xy, height = out[:7]
+    nb_height, nb_amp, low, high, amp_low, amp_high, sigma, nb_step, flying_count = out[7:]
+    return Scan(
+        shape=(rows, cols),
+        camera=camera,
+        rotation=rotation,
+        direction=direction,
+        pitch=pitch,
+        usable=usable,
+        flying=flying,
+        range_mm=rng_mm,
+        height=height,
+        xy=xy,
+        amplitude=amplitude,
+        low=low,
+        high=high,
+        amp_low=amp_low,
+        amp_high=amp_high,
+        nb_height=nb_height,
+        nb_amp=nb_amp,
+        nb_step=nb_step,
+        ray_length=ray_length,
+        sigma=sigma,
+        saturated=(frame.z == OVEREXPOSED).reshape(-1),
+        flying_count=int(flying_count),
     )
 
 

@@ -13,6 +13,8 @@
 - :mod:`.grid`: the scan's passes over the pixel grid (:func:`neighbour_extremes`,
   :func:`neighbourhood`, :func:`neighbour_flags`, :func:`ground_rays`) and the
   floor plane (:func:`plane_hypotheses`, :func:`plane_scores`, :func:`refine_plane`);
+- :mod:`.scan`: the preprocess stage fused (:func:`scan_labels`, :func:`floor_far`,
+  :func:`floor_fit`, :func:`ground_scan`: the glue of :mod:`..scan` around the above);
 - :mod:`.measure`: the load's translation search (:func:`level_score`), the
   moments (:func:`face_moments`), the walls (:func:`wall_shadows`,
   :func:`wall_points`), rim and face heights (:func:`rim_heights`,
@@ -63,14 +65,23 @@ from edge.detection.subpixel.compiled.rays import (
     sight_pairs,
     slopes,
 )
+from edge.detection.subpixel.compiled.scan import (
+    floor_far,
+    floor_fit,
+    ground_scan,
+    scan_labels,
+)
 
 __all__ = [
     "edge_candidates",
     "face_fraction",
     "face_moments",
+    "floor_far",
+    "floor_fit",
     "footprints",
     "gn_steps",
     "ground_rays",
+    "ground_scan",
     "level_score",
     "local",
     "neighbour_extremes",
@@ -83,6 +94,7 @@ __all__ = [
     "rays_over_boxes",
     "refine_plane",
     "rim_heights",
+    "scan_labels",
     "sight_pairs",
     "slopes",
     "wall_points",
