@@ -435,3 +435,111 @@ def test_compiled_face_fraction_equals_numpy(modulation_hz: float) -> None:
         np.testing.assert_array_equal(fast[1], slow[1])
         assert 0.05 < slow[0][slow[1]].mean() < 0.95  # faces and background both seen
         np.testing.assert_allclose(fast[0], slow[0], rtol=0, atol=1e-12)
+
+
+def test_compiled_scan_labels_equal_numpy() -> None:
+    """The fused labels (compiled.scan_labels): camera points, spikes, flying pixels, ranges
+    and the solid points, against label_pixels (spikes added to each frame)."""
+    from edge.detection.shared.frame import frame_counts  # noqa: PLC0415
+    from edge.detection.subpixel import compiled as kernels  # noqa: PLC0415
+    from edge.detection.subpixel.scan import label_pixels  # noqa: PLC0415
+
+    p = DEFAULT_PARAMS.refine
+    rng = np.random.default_rng(11)
+    for scene, _ in scenes():
+        f = scene.frame
+        valid, _ = frame_counts(f)
+        x, y = f.x.reshape(-1).astype(float), f.y.reshape(-1).astype(float)
+        z = f.z.reshape(-1).astype(float)
+        spiked = rng.choice(np.flatnonzero(valid), 30, replace=False)
+        z[spiked] += rng.choice([-0.4, 0.4], 30)
+        z[spiked] = np.abs(z[spiked])
+        cam = 1000.0 * np.stack([x, y, z], axis=1)
+        with kernel.numpy_path():
+            usable, flying, rng_mm = label_pixels(cam, valid, f.shape, p)
+        out = kernels.scan_labels(x, y, z, valid, *f.shape, p.spike_mm, p.flying_step_mm)
+        assert flying.any() and (valid & ~usable).sum() >= 10  # flying pixels and spikes met
+        np.testing.assert_array_equal(out[0], cam)
+        np.testing.assert_array_equal(out[1], usable)
+        np.testing.assert_array_equal(out[2], flying)
+        np.testing.assert_allclose(out[3], rng_mm, rtol=1e-15, atol=0)
+        np.testing.assert_array_equal(out[4], cam[usable & ~flying])
+        assert out[5] == (valid & ~usable).sum()
+
+
+@pytest.mark.parametrize("points", [800, 100000])
+def test_compiled_floor_plane_equals_numpy(points: int) -> None:
+    """floor_plane on a load's solid points (a sample of them, or all of them scored on a
+    draw of MAX_SCORE_POINTS): the same draws, the same plane and inlier count."""
+    from edge.detection.subpixel.scan import floor_plane  # noqa: PLC0415
+
+    pre, refine = DEFAULT_PARAMS.preprocess, replace(DEFAULT_PARAMS.refine, ransac_points=points)
+    for scene, _ in scenes()[:4]:
+        f = scene.frame
+        cloud = 1000.0 * np.column_stack([f.x.reshape(-1), f.y.reshape(-1), f.z.reshape(-1)])
+        cloud = cloud[np.isfinite(cloud).all(axis=1) & (cloud[:, 2] > 0)].astype(float)
+        cloud = np.concatenate([cloud, cloud + [0.5, -0.5, 1.0]])  # more than 4000 points
+        fast = floor_plane(cloud, pre, refine)
+        with kernel.numpy_path():
+            slow = floor_plane(cloud, pre, refine)
+        assert fast is not None and slow is not None and slow[2] > 1000
+        assert fast[2] == slow[2]
+        np.testing.assert_allclose(fast[0], slow[0], rtol=0, atol=1e-12)
+        assert fast[1] == pytest.approx(slow[1], abs=1e-9)
+    tilted = replace(pre, max_tilt_deg=0.0)  # no hypothesis upright enough: no floor
+    assert floor_plane(cloud, tilted, refine) is None
+
+
+def test_compiled_edge_turn_equals_numpy() -> None:
+    """edge_yaw (compiled.edge_turn) on every scene from nominal turns near and far."""
+    from edge.detection.subpixel.load import edge_yaw  # noqa: PLC0415
+
+    found = missing = 0
+    for scene, params in scenes():
+        scan, *_ = fit_inputs(scene)
+        for yaw in (-0.5, -0.1, 0.0, 0.05, 0.3, 0.7):
+            nominal = nominal_pose(ModelGeometry.from_model(scene.model), (0.0, 0.0), 0.0)
+            start = replace(nominal, yaw=yaw)
+            fast = edge_yaw(scan, start, params)
+            with kernel.numpy_path():
+                slow = edge_yaw(scan, start, params)
+            assert (fast is None) == (slow is None)
+            if slow is None:
+                missing += 1
+                continue
+            found += 1
+            assert fast == pytest.approx(slow, abs=1e-9)
+    assert found >= 10 and missing >= 5  # turns found, and turns beyond the search
+
+
+def test_compiled_load_shift_and_pose_equal_numpy() -> None:
+    """load_translation (compiled.load_shift) and pose_from (compiled.pose_move) from starts
+    shifted and turned off the nominal pose, with faces moved about."""
+    from edge.detection.subpixel.load import load_translation, pose_from  # noqa: PLC0415
+
+    rng = np.random.default_rng(12)
+    p = DEFAULT_PARAMS
+    shifted = 0
+    for scene, _ in scenes():
+        _, levels, faces, centers, yaws, seen = fit_inputs(scene)
+        geom = ModelGeometry.from_model(scene.model)
+        nominal = nominal_pose(geom, p.placement.center_mm, p.placement.yaw_deg)
+        for _ in range(4):
+            dx, dy = rng.normal(0, 80, 2)
+            start = replace(nominal, x=nominal.x + dx, y=nominal.y + dy,
+                            yaw=nominal.yaw + rng.normal(0, 0.05))  # fmt: skip
+            fast = load_translation(levels, faces, geom, seen, start, p)
+            with kernel.numpy_path():
+                slow = load_translation(levels, faces, geom, seen, start, p)
+            assert fast == slow
+            shifted += slow != start
+            moved_c = centers + rng.normal(0, 10, centers.shape)
+            moved_y = yaws + rng.normal(0, 0.02, yaws.shape)
+            for kept in (seen, np.zeros_like(seen)):
+                fast_pose = pose_from(geom, start, moved_c, moved_y, kept)
+                with kernel.numpy_path():
+                    slow_pose = pose_from(geom, start, moved_c, moved_y, kept)
+                np.testing.assert_allclose(fast_pose.as_array(), slow_pose.as_array(),
+                                           rtol=0, atol=1e-9)  # fmt: skip
+                assert kept.any() or fast_pose == start
+    assert shifted >= 20

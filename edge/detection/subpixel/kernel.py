@@ -190,6 +190,7 @@ def _warm(compiled: Any) -> None:
         np.array([0.0, 0.0, 3000.0]), 2.0, 1.0,
     )  # fmt: skip
     _warm_scan(compiled)
+    _warm_load(compiled)
 
 
 def _warm_scan(compiled: Any) -> None:
@@ -203,3 +204,17 @@ def _warm_scan(compiled: Any) -> None:
     cam = np.tile(cloud[:1], (4, 1))
     normal = np.array([0.0, 0.0, -1.0])
     compiled.ground_scan(cam, yes, yes, ~yes, f, normal, 3000.0, 2, 20.0, np.ones(6))
+
+
+def _warm_load(compiled: Any) -> None:
+    """:func:`_warm` of :mod:`.compiled.load`'s kernels."""
+    f, two, i = np.zeros(9), np.zeros((1, 2)), np.zeros(1, dtype=np.intp)
+    yes = np.ones(9, dtype=np.bool_)
+    down = np.tile([0.0, 0.0, -1.0], (9, 1))
+    compiled.edge_turn(f, yes, 3, 3000.0, np.eye(3), np.ones(2), down, 0.0, np.ones(5))
+    half, one = np.full((1, 2), 100.0), np.zeros(1)
+    compiled.pose_move(two, np.zeros(2), one, two, one, yes[:1], 0.0, 0.0, 0.0)
+    compiled.load_shift(
+        two, np.zeros(2), one, half, i, i, 0.0, 0.0, 0.0, two, one + 1.0, yes[:1],
+        np.array([0, 1]), 3, 20.0, 60.0, 0.25,
+    )  # fmt: skip

@@ -85,6 +85,13 @@ def edge_yaw(scan: Scan, nominal: LoadPose, params: DetectionParams) -> float | 
     the votes do not agree or the turn lies beyond the search.
     """
     rows, cols = scan.shape
+    fast = kernel.compiled()
+    if fast is not None:
+        turn = fast.edge_turn(
+            scan.height, scan.usable, cols, float(scan.camera[2]), scan.rotation, scan.pitch,
+            scan.direction, float(nominal.yaw), _edge_consts(params),
+        )  # fmt: skip
+        return None if np.isnan(turn) else float(turn)
     h = np.where(scan.usable, scan.height, np.nan).reshape(rows, cols)  # flying pixels too
     gc = (
         h[:-2, 2:] + 2 * h[1:-1, 2:] + h[2:, 2:] - h[:-2, :-2] - 2 * h[1:-1, :-2] - h[2:, :-2]
@@ -108,6 +115,12 @@ def edge_yaw(scan: Scan, nominal: LoadPose, params: DetectionParams) -> float | 
     ok = np.isfinite(weight)
     angle = np.degrees(np.arctan2(gy[ok], gx[ok])) % 90.0
     return _dominant_turn(angle, weight[ok], nominal, params)
+
+
+def _edge_consts(params: DetectionParams) -> FloatArray:
+    """The compiled :func:`edge_yaw`'s constants (``compiled.edge_turn``)."""
+    consts = [MIN_EDGE_STEP_MM, MIN_EDGE_PIXELS, EDGE_PEAK_DEG, EDGE_AGREEMENT]
+    return np.array([*consts, params.placement.search_deg], dtype=float)
 
 
 def _dominant_turn(
@@ -207,6 +220,8 @@ def load_translation(
     members = np.flatnonzero(seen & (faces.level >= 0))
     if members.size == 0:
         return start
+    if kernel.compiled() is not None:
+        return _compiled_translation(levels, faces, geom, members, start, params)
     centers, yaws = (a[0] for a in place(geom, start.as_array()[None]))
     corners = rect_corners(centers[members], 2 * geom.half[members], yaws[members])
     lo = corners.reshape(-1, 2).min(axis=0)
@@ -242,6 +257,33 @@ def load_translation(
     flat = np.where(distance <= params.placement.search_mm, np.round(score.reshape(-1), 3), -np.inf)
     best = np.flatnonzero(flat == flat.max())
     dx, dy = shift[best[np.argmin(distance[best])]]
+    return LoadPose(start.x + float(dx), start.y + float(dy), start.yaw)
+
+
+def _compiled_translation(
+    levels: list[Level],
+    faces: Faces,
+    geom: ModelGeometry,
+    members: NDArray[np.intp],
+    start: LoadPose,
+    params: DetectionParams,
+) -> LoadPose:
+    """:func:`load_translation` after its members, in one kernel (the levels' pixels one
+    after another)."""
+    sizes = [lv.on_face.size for lv in levels]
+    starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.intp)
+    dx, dy, moved = kernel.compiled().load_shift(
+        kernel.floats(geom.centers), kernel.floats(geom.pivot), kernel.floats(geom.yaws),
+        kernel.floats(geom.half), kernel.ints(members), kernel.ints(faces.level),
+        float(start.x), float(start.y), float(start.yaw),
+        kernel.floats(np.concatenate([lv.hit for lv in levels]).reshape(-1, 2)),
+        kernel.floats(np.concatenate([lv.area for lv in levels])),
+        kernel.bools(np.concatenate([lv.on_face for lv in levels])), starts,
+        int(np.ceil(params.placement.search_mm / CELL_MM)), CELL_MM,
+        float(params.placement.search_mm), MIN_TOP_SHARE,
+    )  # fmt: skip
+    if not moved:
+        return start
     return LoadPose(start.x + float(dx), start.y + float(dy), start.yaw)
 
 
@@ -308,6 +350,14 @@ def pose_from(
     kept: NDArray[np.bool_],
 ) -> LoadPose:
     """The load pose after a rigid move of the kept faces from ``start``."""
+    fast = kernel.compiled()
+    if fast is not None:
+        x, y, yaw, moved = fast.pose_move(
+            kernel.floats(geom.centers), kernel.floats(geom.pivot), kernel.floats(geom.yaws),
+            kernel.floats(centers), kernel.floats(yaws), kernel.bools(kept), float(start.x),
+            float(start.y), float(start.yaw),
+        )  # fmt: skip
+        return LoadPose(float(x), float(y), float(yaw)) if moved else start
     idx = np.flatnonzero(kept)
     if idx.size == 0:
         return start

@@ -15,6 +15,9 @@
   floor plane (:func:`plane_hypotheses`, :func:`plane_scores`, :func:`refine_plane`);
 - :mod:`.scan`: the preprocess stage fused (:func:`scan_labels`, :func:`floor_far`,
   :func:`floor_fit`, :func:`ground_scan`: the glue of :mod:`..scan` around the above);
+- :mod:`.load`: the load fit's glue fused (:func:`edge_turn`, :func:`load_shift`,
+  :func:`pose_move`: the turn from the depth edges, the shift search, the pose of moved
+  faces);
 - :mod:`.measure`: the load's translation search (:func:`level_score`), the
   moments (:func:`face_moments`), the walls (:func:`wall_shadows`,
   :func:`wall_points`), rim and face heights (:func:`rim_heights`,
@@ -49,6 +52,11 @@ from edge.detection.subpixel.compiled.grid import (
     plane_scores,
     refine_plane,
 )
+from edge.detection.subpixel.compiled.load import (
+    edge_turn,
+    load_shift,
+    pose_move,
+)
 from edge.detection.subpixel.compiled.measure import (
     face_moments,
     level_score,
@@ -74,6 +82,7 @@ from edge.detection.subpixel.compiled.scan import (
 
 __all__ = [
     "edge_candidates",
+    "edge_turn",
     "face_fraction",
     "face_moments",
     "floor_far",
@@ -83,6 +92,7 @@ __all__ = [
     "ground_rays",
     "ground_scan",
     "level_score",
+    "load_shift",
     "local",
     "neighbour_extremes",
     "neighbour_flags",
@@ -90,6 +100,7 @@ __all__ = [
     "plane_hits",
     "plane_hypotheses",
     "plane_scores",
+    "pose_move",
     "probe_heights",
     "rays_over_boxes",
     "refine_plane",
