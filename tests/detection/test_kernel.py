@@ -491,25 +491,31 @@ def test_compiled_floor_plane_equals_numpy(points: int) -> None:
 
 
 def test_compiled_edge_turn_equals_numpy() -> None:
-    """edge_yaw (compiled.edge_turn) on every scene from nominal turns near and far."""
+    """edge_yaw (compiled.edge_turn) on every scene from nominal turns near and far, and on
+    the scenes roughened (edges every way: votes that often disagree)."""
     from edge.detection.subpixel.load import edge_yaw  # noqa: PLC0415
 
-    found = missing = 0
+    found = beyond = disagree = 0
+    rng = np.random.default_rng(13)
     for scene, params in scenes():
         scan, *_ = fit_inputs(scene)
+        rough = replace(scan, height=scan.height + rng.normal(0, 200, scan.height.shape))
+        nominal = nominal_pose(ModelGeometry.from_model(scene.model), (0.0, 0.0), 0.0)
         for yaw in (-0.5, -0.1, 0.0, 0.05, 0.3, 0.7):
-            nominal = nominal_pose(ModelGeometry.from_model(scene.model), (0.0, 0.0), 0.0)
-            start = replace(nominal, yaw=yaw)
-            fast = edge_yaw(scan, start, params)
-            with kernel.numpy_path():
-                slow = edge_yaw(scan, start, params)
-            assert (fast is None) == (slow is None)
-            if slow is None:
-                missing += 1
-                continue
-            found += 1
-            assert fast == pytest.approx(slow, abs=1e-9)
-    assert found >= 10 and missing >= 5  # turns found, and turns beyond the search
+            for seen in (scan, rough):
+                start = replace(nominal, yaw=yaw)
+                fast = edge_yaw(seen, start, params)
+                with kernel.numpy_path():
+                    slow = edge_yaw(seen, start, params)
+                assert (fast is None) == (slow is None)
+                if slow is not None:
+                    found += 1
+                    assert fast == pytest.approx(slow, abs=1e-9)
+                elif seen is scan:
+                    beyond += 1
+                elif yaw == 0.0:
+                    disagree += 1
+    assert found >= 10 and beyond >= 5 and disagree >= 3
 
 
 def test_compiled_load_shift_and_pose_equal_numpy() -> None:
