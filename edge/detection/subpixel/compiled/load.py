@@ -74,14 +74,14 @@ def _ground_gradient(p, dc, dr, camera_z, rotation, pitch, direction, hp):  # ty
 
 
 @numba.njit(cache=True, inline="always")
-def _mean_direction(angle, weight, near):  # type: ignore[no-untyped-def]
-    """The weighted mean direction (degrees, modulo 90) of the votes ``near``."""
+def _mean_direction(turns, weight, near):  # type: ignore[no-untyped-def]
+    """The weighted mean direction (degrees, modulo 90) of the votes ``near`` (``turns``:
+    each vote's four times its angle on the unit circle, (K, 2))."""
     re, im = 0.0, 0.0
-    for k in range(angle.shape[0]):
+    for k in range(weight.shape[0]):
         if near[k]:
-            a = 4.0 * math.radians(angle[k])
-            re += weight[k] * math.cos(a)
-            im += weight[k] * math.sin(a)
+            re += weight[k] * turns[k, 0]
+            im += weight[k] * turns[k, 1]
     return math.degrees(math.atan2(im, re)) / 4
 
 
@@ -92,7 +92,11 @@ def _dominant(angle, weight, nominal_yaw, consts):  # type: ignore[no-untyped-de
     if total <= 0:
         return np.nan
     near = np.ones(angle.shape[0], dtype=np.bool_)
-    mean = _mean_direction(angle, weight, near)
+    turns = np.empty((angle.shape[0], 2))
+    for k in range(angle.shape[0]):
+        a = 4.0 * math.radians(angle[k])
+        turns[k, 0], turns[k, 1] = math.cos(a), math.sin(a)
+    mean = _mean_direction(turns, weight, near)
     agree = 0.0
     for k in range(angle.shape[0]):
         near[k] = abs((angle[k] - mean + 45.0) % 90.0 - 45.0) <= consts[2]
@@ -100,7 +104,7 @@ def _dominant(angle, weight, nominal_yaw, consts):  # type: ignore[no-untyped-de
             agree += weight[k]
     if agree < consts[3] * total:
         return np.nan
-    mean = _mean_direction(angle, weight, near)
+    mean = _mean_direction(turns, weight, near)
     turn = math.radians(mean) - nominal_yaw
     turn = (turn + math.pi / 4) % (math.pi / 2) - math.pi / 4
     if abs(turn) > math.radians(consts[4]):

@@ -20,7 +20,6 @@ from edge.detection.subpixel.compiled.grid import (
     neighbourhood,
     plane_hypotheses,
     plane_scores,
-    refine_plane,
 )
 
 
@@ -94,10 +93,10 @@ def floor_fit(points, sample, far, score, idx, cos_tilt, threshold, behind, max_
     if not found:
         return normal, offset, 0, False
     for _ in range(2):  # frame.REFINE_ROUNDS
-        normal, offset, count = refine_plane(sample, normal, offset, threshold)
+        normal, offset, count = _refit(sample, normal, offset, threshold)
         if count < 3:
             return normal, offset, 0, False
-    refined, off, count = refine_plane(points, normal, offset, threshold)
+    refined, off, count = _refit(points, normal, offset, threshold)
     if count < 3:
         return normal, offset, 0, True
     inliers = 0
@@ -121,6 +120,44 @@ def _best_hypothesis(far, score, idx, cos_tilt, threshold, behind, max_beyond): 
         if count > most:
             best, most = m, count
     return normals[best].copy(), offsets[best], most >= 3
+
+
+@numba.njit(cache=True, inline="always")
+def _refit(points, normal, offset, threshold):  # type: ignore[no-untyped-def]
+    """:func:`~.grid.refine_plane`'s least squares through the points near the plane, from
+    the smallest eigenvector of their 3 × 3 scatter (the SVD's last right singular vector,
+    to rounding: the floor's two spreads lie far above its noise)."""
+    k_n = points.shape[0]
+    count = 0
+    centroid = np.zeros(3)
+    near = np.empty(k_n, dtype=np.bool_)
+    for k in range(k_n):
+        d = points[k, 0] * normal[0] + points[k, 1] * normal[1] + points[k, 2] * normal[2]
+        near[k] = abs(d + offset) <= threshold
+        if near[k]:
+            count += 1
+            for a in range(3):
+                centroid[a] += points[k, a]
+    if count < 3:
+        return normal.copy(), offset, count
+    centroid /= count
+    scatter = np.zeros((3, 3))
+    for k in range(k_n):
+        if near[k]:
+            d0, d1, d2 = (points[k, 0] - centroid[0], points[k, 1] - centroid[1],
+                          points[k, 2] - centroid[2])  # fmt: skip
+            scatter[0, 0] += d0 * d0
+            scatter[0, 1] += d0 * d1
+            scatter[0, 2] += d0 * d2
+            scatter[1, 1] += d1 * d1
+            scatter[1, 2] += d1 * d2
+            scatter[2, 2] += d2 * d2
+    scatter[1, 0], scatter[2, 0], scatter[2, 1] = scatter[0, 1], scatter[0, 2], scatter[1, 2]
+    _, vectors = np.linalg.eigh(scatter)
+    out = vectors[:, 0].copy()
+    if out[0] * -centroid[0] + out[1] * -centroid[1] + out[2] * -centroid[2] <= 0:
+        out = -out
+    return out, -(out[0] * centroid[0] + out[1] * centroid[1] + out[2] * centroid[2]), count
 
 
 @numba.njit(cache=True, nogil=True)
