@@ -443,28 +443,34 @@ def test_compiled_scan_labels_equal_numpy() -> None:
     from edge.detection.shared.frame import frame_counts  # noqa: PLC0415
     from edge.detection.subpixel import compiled as kernels  # noqa: PLC0415
     from edge.detection.subpixel.scan import label_pixels  # noqa: PLC0415
+    from edge.frame import OVEREXPOSED, UNDEREXPOSED  # noqa: PLC0415
 
     p = DEFAULT_PARAMS.refine
     rng = np.random.default_rng(11)
     for scene, _ in scenes():
         f = scene.frame
-        valid, _ = frame_counts(f)
         x, y = f.x.reshape(-1).astype(float), f.y.reshape(-1).astype(float)
         z = f.z.reshape(-1).astype(float)
-        spiked = rng.choice(np.flatnonzero(valid), 30, replace=False)
-        z[spiked] += rng.choice([-0.4, 0.4], 30)
-        z[spiked] = np.abs(z[spiked])
+        spiked = rng.choice(np.flatnonzero(frame_counts(f)[0]), 50, replace=False)
+        z[spiked[:30]] = np.abs(z[spiked[:30]] + rng.choice([-0.4, 0.4], 30))
+        z[spiked[30:40]], z[spiked[40:]] = OVEREXPOSED, UNDEREXPOSED
+        valid = np.isfinite(z) & (z > 0)
         cam = 1000.0 * np.stack([x, y, z], axis=1)
         with kernel.numpy_path():
             usable, flying, rng_mm = label_pixels(cam, valid, f.shape, p)
-        out = kernels.scan_labels(x, y, z, valid, *f.shape, p.spike_mm, p.flying_step_mm)
+        out = kernels.scan_labels(
+            x, y, z, *f.shape, p.spike_mm, p.flying_step_mm, float(OVEREXPOSED),
+            float(UNDEREXPOSED),
+        )  # fmt: skip
         assert flying.any() and (valid & ~usable).sum() >= 10  # flying pixels and spikes met
         np.testing.assert_array_equal(out[0], cam)
-        np.testing.assert_array_equal(out[1], usable)
-        np.testing.assert_array_equal(out[2], flying)
-        np.testing.assert_allclose(out[3], rng_mm, rtol=1e-15, atol=0)
-        np.testing.assert_array_equal(out[4], cam[usable & ~flying])
-        assert out[5] == (valid & ~usable).sum()
+        for got, want in zip(out[1:4], (valid, usable, flying), strict=True):
+            np.testing.assert_array_equal(got, want)
+        np.testing.assert_allclose(out[4], rng_mm, rtol=1e-15, atol=0)
+        np.testing.assert_array_equal(out[5], cam[usable & ~flying])
+        np.testing.assert_array_equal(out[6], z == OVEREXPOSED)
+        counts = [valid.sum(), (z == OVEREXPOSED).sum(), (z == UNDEREXPOSED).sum()]
+        assert list(out[7]) == [*counts, (valid & ~usable).sum()]
 
 
 @pytest.mark.parametrize("points", [800, 100000])

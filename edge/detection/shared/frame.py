@@ -58,18 +58,28 @@ def frame_counts(frame: Frame) -> tuple[NDArray[np.bool_], dict[str, Any]]:
     """Valid pixels (flat) and the first frame statistics."""
     z = frame.z.reshape(-1).astype(np.float64)
     valid = np.isfinite(z) & (z > 0)  # eq. 4: -1 over-, -2 under-exposed, any z <= 0
-    stats: dict[str, Any] = dict(
-        pixels=int(z.size),
-        valid=int(valid.sum()),
-        overexposed=int((frame.z == OVEREXPOSED).sum()),
-        underexposed=int((frame.z == UNDEREXPOSED).sum()),
+    stats = first_stats(
+        int(z.size),
+        int(valid.sum()),
+        int((frame.z == OVEREXPOSED).sum()),
+        int((frame.z == UNDEREXPOSED).sum()),
+    )
+    return valid, stats
+
+
+def first_stats(pixels: int, valid: int, overexposed: int, underexposed: int) -> dict[str, Any]:
+    """The statistics :func:`frame_counts` starts with (the rest are filled in later)."""
+    return dict(
+        pixels=pixels,
+        valid=valid,
+        overexposed=overexposed,
+        underexposed=underexposed,
         filled=0,
         outliers=0,
         floor_inliers=0,
         tilt_deg=float("nan"),
         camera_height_mm=float("nan"),
     )
-    return valid, stats
 
 
 def too_few_valid(stats: dict[str, Any], params: PreprocessParams) -> FrameFailure | None:

@@ -196,7 +196,7 @@ def _warm(compiled: Any) -> None:
 def _warm_scan(compiled: Any) -> None:
     """:func:`_warm` of :mod:`.compiled.scan`'s kernels."""
     f, yes = np.ones(4), np.ones(4, dtype=np.bool_)
-    compiled.scan_labels(f, f, f, yes, 2, 2, 60.0, 40.0)
+    compiled.scan_labels(f, f, f, 2, 2, 60.0, 40.0, -1.0, -2.0)
     cloud = np.array([[0.0, 0.0, 3000.0], [1.0, 0.0, 3000.0], [0.0, 1.0, 3000.0]])
     compiled.floor_far(cloud)
     idx = np.array([[0, 1, 2]])

@@ -31,6 +31,7 @@ from edge.detection.shared.frame import (
     NUMPY_PLANES,
     FrameFailure,
     FrameStats,
+    first_stats,
     fit_floor_plane,
     floor_failure,
     frame_counts,
@@ -40,7 +41,7 @@ from edge.detection.shared.frame import (
 )
 from edge.detection.shared.heights import NOISE_SIGMAS
 from edge.detection.subpixel import kernel
-from edge.frame import OVEREXPOSED, Frame
+from edge.frame import OVEREXPOSED, UNDEREXPOSED, Frame
 from edge.geometry import FloatArray
 
 _OFFSETS = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
@@ -180,13 +181,13 @@ def scan_frame(
     frame: Frame, pre: PreprocessParams, params: RefineParams
 ) -> tuple[Scan | FrameFailure, FrameStats]:
     """Label the pixels of ``frame`` and find the floor."""
+    if kernel.compiled() is not None:
+        return _compiled_scan(frame, pre, params)
     valid, stats = frame_counts(frame)
     failure = too_few_valid(stats, pre)
     if failure is not None:
         return failure, failure.stats
     rows, cols = frame.shape
-    if kernel.compiled() is not None:
-        return _compiled_scan(frame, valid, stats, pre, params)
     z = frame.z.reshape(-1).astype(np.float64)
     cam = np.stack([frame.x.reshape(-1), frame.y.reshape(-1), z], axis=1).astype(np.float64)
     cam *= 1000.0
@@ -203,27 +204,28 @@ def scan_frame(
 
 
 def _compiled_scan(
-    frame: Frame,
-    valid: NDArray[np.bool_],
-    stats: dict[str, Any],
-    pre: PreprocessParams,
-    params: RefineParams,
+    frame: Frame, pre: PreprocessParams, params: RefineParams
 ) -> tuple[Scan | FrameFailure, FrameStats]:
-    """:func:`scan_frame` after the valid pixels, compiled (its labels in one kernel)."""
+    """:func:`scan_frame`, compiled: the counts and labels in one kernel, the floor and the
+    ground scan in two more."""
     rows, cols = frame.shape
-    cam, usable, flying, rng_mm, solid, spikes = kernel.compiled().scan_labels(
+    cam, valid, usable, flying, rng_mm, solid, saturated, counts = kernel.compiled().scan_labels(
         kernel.floats(frame.x.reshape(-1)), kernel.floats(frame.y.reshape(-1)),
-        kernel.floats(frame.z.reshape(-1)), kernel.bools(valid), rows, cols,
-        float(params.spike_mm), float(params.flying_step_mm),
+        kernel.floats(frame.z.reshape(-1)), rows, cols, float(params.spike_mm),
+        float(params.flying_step_mm), float(OVEREXPOSED), float(UNDEREXPOSED),
     )  # fmt: skip
-    stats["outliers"] = int(spikes)
+    stats = first_stats(rows * cols, int(counts[0]), int(counts[1]), int(counts[2]))
+    failure = too_few_valid(stats, pre)
+    if failure is not None:
+        return failure, failure.stats
+    stats["outliers"] = int(counts[3])
     plane = floor_plane(solid, pre, params)
     failure = floor_failure(stats, plane, pre)
     if failure is not None or plane is None:
         fail = failure or FrameFailure("no floor plane found", FrameStats(**stats))
         return fail, fail.stats
-    scan = _ground_scan(frame, cam, valid, usable, flying, rng_mm, plane[:2], params)
-    return scan, FrameStats(**stats)
+    labels = (valid, usable, flying, saturated)
+    return _compiled_ground_scan(frame, cam, labels, rng_mm, plane[:2], params), FrameStats(**stats)
 
 
 def label_pixels(
@@ -314,8 +316,6 @@ def _ground_scan(
     """Every pixel's ray and point in the ground frame, with its neighbourhood's extremes."""
     rows, cols = frame.shape
     n = rows * cols
-    if kernel.compiled() is not None:
-        return _compiled_ground_scan(frame, cam, valid, usable, flying, rng_mm, plane, params)
     rotation, origin = ground_transform(*plane)
     camera = -rotation @ origin
     fast = kernel.compiled()
@@ -387,14 +387,14 @@ def _ground_scan(
 def _compiled_ground_scan(
     frame: Frame,
     cam: FloatArray,
-    valid: NDArray[np.bool_],
-    usable: NDArray[np.bool_],
-    flying: NDArray[np.bool_],
+    labels: tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]],
     rng_mm: FloatArray,
     plane: tuple[FloatArray, float],
     params: RefineParams,
 ) -> Scan:
-    """:func:`_ground_scan` in one kernel (the ground frame, rays, neighbourhoods, noise)."""
+    """:func:`_ground_scan` in one kernel (the ground frame, rays, neighbourhoods, noise);
+    ``labels``: valid, usable, flying and saturated pixels."""
+    valid, usable, flying, saturated = labels
     rows, cols = frame.shape
     amplitude = (
         np.ones(rows * cols)
@@ -402,7 +402,7 @@ def _compiled_ground_scan(
         else np.maximum(frame.amplitude.reshape(-1).astype(np.float64), MIN_AMPLITUDE)
     )
     out = kernel.compiled().ground_scan(
-        cam, kernel.bools(valid), usable, flying, amplitude, kernel.floats(plane[0]),
+        cam, valid, usable, flying, amplitude, kernel.floats(plane[0]),
         float(plane[1]), cols, float(params.face_tolerance_mm), _NOISE_CONSTS,
     )  # fmt: skip
     rotation, camera, pitch, direction, ray_length, xy, height = out[:7]
@@ -428,7 +428,7 @@ def _compiled_ground_scan(
         nb_step=nb_step,
         ray_length=ray_length,
         sigma=sigma,
-        saturated=(frame.z == OVEREXPOSED).reshape(-1),
+        saturated=saturated,
         flying_count=int(flying_count),
     )
 

@@ -47,35 +47,41 @@ def neighbourhood(height, amplitude):  # type: ignore[no-untyped-def]
     """
     rows, cols = height.shape
     n = rows * cols
-    nb_h = np.empty((9, n))
-    nb_a = np.empty((9, n))
+    nb_h = _shifted_rows(height, np.nan)
+    nb_a = _shifted_rows(amplitude, 1.0)
     low = np.empty(n)
     high = np.empty(n)
     amp_low = np.empty(n)
     amp_high = np.empty(n)
-    for r in range(rows):
-        for c in range(cols):
-            p = r * cols + c
-            nb_h[0, p] = height[r, c]
-            nb_a[0, p] = amplitude[r, c]
-            for j in range(8):
-                rr, cc = r + _NEIGHBOUR_ROW[j], c + _NEIGHBOUR_COL[j]
-                inside = 0 <= rr < rows and 0 <= cc < cols
-                nb_h[j + 1, p] = height[rr, cc] if inside else np.nan
-                nb_a[j + 1, p] = amplitude[rr, cc] if inside else 1.0
-            lo_j, hi_j = 0, 0
-            lo_v, hi_v = np.inf, -np.inf
-            for j in range(9):
-                x = nb_h[j, p]
-                if math.isnan(x):
-                    continue
-                if x < lo_v:
-                    lo_v, lo_j = x, j
-                if x > hi_v:
-                    hi_v, hi_j = x, j
-            low[p], amp_low[p] = nb_h[lo_j, p], nb_a[lo_j, p]
-            high[p], amp_high[p] = nb_h[hi_j, p], nb_a[hi_j, p]
+    for p in range(n):
+        lo_j, hi_j = 0, 0
+        lo_v, hi_v = np.inf, -np.inf
+        for j in range(9):
+            x = nb_h[j, p]
+            if x < lo_v:  # (nan compares False)
+                lo_v, lo_j = x, j
+            if x > hi_v:
+                hi_v, hi_j = x, j
+        low[p], amp_low[p] = nb_h[lo_j, p], nb_a[lo_j, p]
+        high[p], amp_high[p] = nb_h[hi_j, p], nb_a[hi_j, p]
     return nb_h, nb_a, low, high, amp_low, amp_high
+
+
+@numba.njit(cache=True, inline="always")
+def _shifted_rows(img, fill):  # type: ignore[no-untyped-def]
+    """(9, P): the image itself, then shifted to each of the eight neighbours (``fill``
+    beyond the border), row by row."""
+    rows, cols = img.shape
+    out = np.full((9, rows * cols), fill)
+    out[0] = img.reshape(-1)
+    for j in range(8):
+        dr, dc = _NEIGHBOUR_ROW[j], _NEIGHBOUR_COL[j]
+        c0, c1 = max(0, -dc), min(cols, cols - dc)
+        for r in range(max(0, -dr), min(rows, rows - dr)):
+            base = r * cols
+            for c in range(c0, c1):
+                out[j + 1, base + c] = img[r + dr, c + dc]
+    return out
 
 
 @numba.njit(cache=True, nogil=True)

@@ -24,33 +24,41 @@ from edge.detection.subpixel.compiled.grid import (
 
 
 @numba.njit(cache=True, nogil=True)
-def scan_labels(x, y, z, valid, rows, cols, spike_mm, flying_step_mm):  # type: ignore[no-untyped-def]
-    """:func:`~..scan.scan_frame`'s camera points and :func:`~..scan.label_pixels`.
+def scan_labels(x, y, z, rows, cols, spike_mm, flying_step_mm, overexposed, underexposed):  # type: ignore[no-untyped-def]
+    """:func:`~edge.detection.shared.frame.frame_counts`, :func:`~..scan.scan_frame`'s camera
+    points and :func:`~..scan.label_pixels`.
 
     ``x``, ``y``, ``z`` (P,): the frame's coordinates (m). Returns the camera points
-    (P, 3) mm, usable, flying, the ranges (nan where not usable), the solid (usable, not
-    flying) points in pixel order and the number of valid pixels that are spikes.
+    (P, 3) mm, valid, usable, flying, the ranges (nan where not usable), the solid (usable,
+    not flying) points in pixel order, the saturated (``z == overexposed``) pixels and the
+    counts of valid, over-exposed and under-exposed pixels and of spikes (valid, not usable).
     """
     n = rows * cols
     cam = np.empty((n, 3))
     rng = np.empty(n)
+    valid = np.zeros(n, dtype=np.bool_)
+    saturated = np.zeros(n, dtype=np.bool_)
+    counts = np.zeros(4, dtype=np.intp)
     for p in range(n):
+        valid[p] = math.isfinite(z[p]) and z[p] > 0
+        saturated[p] = z[p] == overexposed
+        counts[0] += valid[p]
+        counts[1] += saturated[p]
+        counts[2] += z[p] == underexposed
         cam[p, 0], cam[p, 1], cam[p, 2] = x[p] * 1000.0, y[p] * 1000.0, z[p] * 1000.0
         a, b, c = cam[p, 0], cam[p, 1], cam[p, 2]
         rng[p] = math.sqrt(a * a + b * b + c * c) if valid[p] else np.nan
     near, far = neighbour_extremes(rng.reshape(rows, cols))
     usable = np.zeros(n, dtype=np.bool_)
-    spikes = 0
     for p in range(n):
         if valid[p]:
             usable[p] = rng[p] >= near[p] - spike_mm and rng[p] <= far[p] + spike_mm
-            if not usable[p]:
-                spikes += 1
+            counts[3] += not usable[p]
         if not usable[p]:
             rng[p] = np.nan
     near, far = neighbour_extremes(rng.reshape(rows, cols))
     flying, solid = _flying(rng, near, far, usable, rows, cols, flying_step_mm)
-    return cam, usable, flying, rng, cam[solid], spikes
+    return cam, valid, usable, flying, rng, cam[solid], saturated, counts
 
 
 @numba.njit(cache=True, inline="always")
