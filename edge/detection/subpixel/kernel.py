@@ -3,9 +3,11 @@
 Compiled (:mod:`.compiled`), each else its numpy original: the face fit's
 Gauss-Newton steps (:mod:`.gauss_newton`); a level's face fractions
 (:func:`~.coverage.face_fraction`) and edge rows (:func:`~.faces._level_rows`);
-the scan's neighbourhoods (:mod:`.scan`) and ray methods (plane hits, slopes,
-footprints); which pixels see each face (:func:`~.sight.sight_pairs`); the
-load's translation search (:func:`~.load.load_translation`); and face
+the whole scan (:func:`~.scan.scan_frame`: labels, floor, ground frame,
+neighbourhoods) and its ray methods (plane hits, slopes, footprints); which
+pixels see each face (:func:`~.sight.sight_pairs`); the load's turn, translation
+search and pose (:func:`~.load.edge_yaw`, :func:`~.load.load_translation`,
+:func:`~.load.pose_from`); and face
 coordinates (:func:`local`; the shared stages and the paper pipeline keep
 calling :mod:`edge.detection.shared`'s). Both paths compute the same; the compiled one is used once
 :func:`load` has run in the process: a long-running appliance calls it
