@@ -3,10 +3,12 @@
 Compiled (:mod:`.compiled`), each else its numpy original: the face fit's
 Gauss-Newton steps (:mod:`.gauss_newton`); a level's pixels
 (:func:`~.levels.make_level`), face fractions (:func:`~.coverage.face_fraction`)
-and edge rows (:func:`~.faces.edge_rows`);
-the scan's neighbourhoods (:mod:`.scan`) and ray methods (plane hits, slopes,
-footprints); which pixels see each face (:func:`~.sight.sight_pairs`); the
-load's translation search (:func:`~.load.load_translation`); and face
+and edge rows (:func:`~.faces.edge_rows`); the whole scan
+(:func:`~.scan.scan_frame`: labels, floor, ground frame, neighbourhoods) and its
+ray methods (plane hits, slopes, footprints); which pixels see each face
+(:func:`~.sight.sight_pairs`); the load's turn, translation search and pose
+(:func:`~.load.edge_yaw`, :func:`~.load.load_translation`, :func:`~.load.pose_from`);
+the moments' inputs (:func:`~.faces.moment_poses`); and face
 coordinates (:func:`local`; the shared stages and the paper pipeline keep
 calling :mod:`edge.detection.shared`'s). Both paths compute the same; the compiled one is used once
 :func:`load` has run in the process: a long-running appliance calls it
@@ -199,4 +201,33 @@ def _warm(compiled: Any) -> None:
     compiled.sight_pairs(
         two, two, np.array([[0.0, 0.0, -1.0]]), i, i, f, yes, half, f, f + 1.0, two, f + 1.0, f,
         np.array([0.0, 0.0, 3000.0]), 2.0, 1.0,
+    )  # fmt: skip
+    _warm_scan(compiled)
+    _warm_load(compiled)
+
+
+def _warm_scan(compiled: Any) -> None:
+    """:func:`_warm` of :mod:`.compiled.scan`'s kernels."""
+    f, yes = np.ones(4), np.ones(4, dtype=np.bool_)
+    compiled.scan_labels(f, f, f, 2, 2, 60.0, 40.0, -1.0, -2.0)
+    cloud = np.array([[0.0, 0.0, 3000.0], [1.0, 0.0, 3000.0], [0.0, 1.0, 3000.0]])
+    compiled.floor_far(cloud)
+    idx = np.array([[0, 1, 2]])
+    compiled.floor_fit(cloud, cloud, cloud, cloud, idx, 0.9, 10.0, 30.0, 0.1)
+    cam = np.tile(cloud[:1], (4, 1))
+    normal = np.array([0.0, 0.0, -1.0])
+    compiled.ground_scan(cam, yes, yes, ~yes, f, normal, 3000.0, 2, 20.0, np.ones(6))
+
+
+def _warm_load(compiled: Any) -> None:
+    """:func:`_warm` of :mod:`.compiled.load`'s kernels."""
+    f, two, i = np.zeros(9), np.zeros((1, 2)), np.zeros(1, dtype=np.intp)
+    yes = np.ones(9, dtype=np.bool_)
+    down = np.tile([0.0, 0.0, -1.0], (9, 1))
+    compiled.edge_turn(f, yes, 3, 3000.0, np.eye(3), np.ones(2), down, 0.0, np.ones(5))
+    half, one = np.full((1, 2), 100.0), np.zeros(1)
+    compiled.pose_move(two, np.zeros(2), one, two, one, yes[:1], 0.0, 0.0, 0.0)
+    compiled.load_shift(
+        two, np.zeros(2), one, half, i, i, 0.0, 0.0, 0.0, two, one + 1.0, yes[:1],
+        np.array([0, 1]), 3, 20.0, 60.0, 0.25,
     )  # fmt: skip

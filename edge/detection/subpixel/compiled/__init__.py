@@ -20,6 +20,11 @@
   (:func:`owned_pixels`);
 - :mod:`.rows`: :func:`level_edge_rows`, a level's edge rows with each pair's
   point, footprint and face (``faces.edge_rows``) in one call;
+- :mod:`.scan`: the preprocess stage fused (:func:`scan_labels`, :func:`floor_far`,
+  :func:`floor_fit`, :func:`ground_scan`: the glue of :mod:`..scan` around the above);
+- :mod:`.load`: the load fit's glue fused (:func:`edge_turn`, :func:`load_shift`,
+  :func:`pose_move`: the turn from the depth edges, the shift search, the pose of moved
+  faces);
 - :mod:`.measure`: the load's translation search (:func:`level_score`), the
   moments (:func:`face_moments`), the walls (:func:`wall_shadows`,
   :func:`wall_points`), rim and face heights (:func:`rim_heights`,
@@ -52,6 +57,11 @@ from edge.detection.subpixel.compiled.grid import (
     refine_plane,
 )
 from edge.detection.subpixel.compiled.levels import level_pixels
+from edge.detection.subpixel.compiled.load import (
+    edge_turn,
+    load_shift,
+    pose_move,
+)
 from edge.detection.subpixel.compiled.measure import (
     face_moments,
     level_score,
@@ -70,16 +80,27 @@ from edge.detection.subpixel.compiled.rays import (
     slopes,
 )
 from edge.detection.subpixel.compiled.rows import level_edge_rows
+from edge.detection.subpixel.compiled.scan import (
+    floor_far,
+    floor_fit,
+    ground_scan,
+    scan_labels,
+)
 
 __all__ = [
+    "edge_turn",
     "face_fraction",
     "face_moments",
+    "floor_far",
+    "floor_fit",
     "footprints",
     "gn_steps",
     "ground_rays",
+    "ground_scan",
     "level_edge_rows",
     "level_pixels",
     "level_score",
+    "load_shift",
     "local",
     "neighbour_extremes",
     "neighbour_flags",
@@ -88,10 +109,12 @@ __all__ = [
     "plane_hits",
     "plane_hypotheses",
     "plane_scores",
+    "pose_move",
     "probe_heights",
     "rays_over_boxes",
     "refine_plane",
     "rim_heights",
+    "scan_labels",
     "sight_pairs",
     "slopes",
     "visible_parts",
