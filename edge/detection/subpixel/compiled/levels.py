@@ -106,3 +106,53 @@ def _holes(saturated, high, low, lo, hi):  # type: ignore[no-untyped-def]
     for p in range(saturated.size):
         amid[p] = saturated[p] and high[p] >= lo and high[p] <= hi and low[p] >= lo and low[p] <= hi
     return np.flatnonzero(amid)
+
+
+@numba.njit(cache=True, nogil=True)
+def measured_tops(solid, tops, seen, lo, hi, reach, window, step, min_pixels):  # type: ignore[no-untyped-def]
+    """:func:`~..levels.measured_tops` for the height bands ``lo``..``hi`` (bottom up):
+    each band's tops moved by its :func:`_level_offset`."""
+    out = tops.copy()
+    n_bands = lo.size
+    for b in range(n_bands):
+        below = hi[b - 1] if b > 0 else -np.inf
+        above = lo[b + 1] if b + 1 < n_bands else np.inf
+        room = min(reach, (lo[b] - below) / 2, (above - hi[b]) / 2) - window
+        band = (tops >= lo[b]) & (tops <= hi[b])
+        heights = np.unique(tops[seen & band])
+        offset = _level_offset(solid, heights, room, window, step, min_pixels)
+        for i in range(tops.size):
+            if band[i]:
+                out[i] = tops[i] + offset
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _level_offset(solid, heights, reach, window, step, min_pixels):  # type: ignore[no-untyped-def]
+    """``levels._level_offset``: the offset that puts the most pixels on ``heights``."""
+    if reach <= 0:
+        return 0.0
+    lo, hi = heights.min() - reach - window, heights.max() + reach + window
+    near = solid[(solid >= lo) & (solid <= hi)]
+    if near.size < min_pixels:
+        return 0.0
+    votes = np.sort((near.reshape(-1, 1) - heights.reshape(1, -1)).reshape(-1))
+    grid = np.arange(-reach, reach + step / 2, step)
+    best_count, best = -1, 0.0
+    for g in range(grid.size):
+        count = np.searchsorted(votes, grid[g] + window, "right") - np.searchsorted(
+            votes, grid[g] - window, "left"
+        )
+        if count > best_count:  # the first of equal counts, as argmax
+            best_count, best = count, grid[g]
+    rest = np.empty(near.size)
+    close = np.zeros(near.size, dtype=np.bool_)
+    for k in range(near.size):
+        shifted = near[k] - best
+        nearest = 0
+        for j in range(1, heights.size):  # the first of equal distances, as argmin
+            if abs(shifted - heights[j]) < abs(shifted - heights[nearest]):
+                nearest = j
+        rest[k] = shifted - heights[nearest]
+        close[k] = abs(rest[k]) <= window
+    return best + (np.median(rest[close]) if close.any() else 0.0)
