@@ -435,3 +435,76 @@ def test_compiled_face_fraction_equals_numpy(modulation_hz: float) -> None:
         np.testing.assert_array_equal(fast[1], slow[1])
         assert 0.05 < slow[0][slow[1]].mean() < 0.95  # faces and background both seen
         np.testing.assert_allclose(fast[0], slow[0], rtol=0, atol=1e-12)
+
+
+def _verify_inputs(scene: SimulatedScene, rng: np.random.Generator):  # type: ignore[no-untyped-def]
+    """fit_inputs, the faces moved 25 mm and turned some 3 degrees off their parcels."""
+    scan, levels, faces, centers, yaws, seen = fit_inputs(scene)
+    centers = centers + rng.normal(0, 25, centers.shape)
+    yaws = yaws + rng.normal(0, 0.05, yaws.shape)
+    return scan, levels, faces, centers, yaws, seen
+
+
+def test_compiled_unexplained_equals_numpy() -> None:
+    """Load-space scenes, the faces off their parcels (raised points beside them, flying ones
+    among them), some parcels solid or fitted at random and over-exposed pixels strewn over
+    the scene (glare over the deck, dazzled rims): the same blobs. With no area too small,
+    every unexplained pixel is in one, so a wrong point changes a blob."""
+    from edge.detection.subpixel.unexplained import unexplained  # noqa: PLC0415
+
+    rng = np.random.default_rng(11)
+    verify = replace(DEFAULT_PARAMS.verify, min_object_area_mm2=0.0)
+    params = replace(DEFAULT_PARAMS, verify=verify)
+    pixels = flying = saturated = 0
+    for scene, _ in scenes():
+        scan, _, faces, centers, yaws, seen = _verify_inputs(scene, rng)
+        scan = replace(scan, saturated=scan.saturated | (rng.random(scan.saturated.size) < 0.05))
+        geom = ModelGeometry.from_model(scene.model)
+        p = DEFAULT_PARAMS.placement
+        nominal = nominal_pose(geom, p.center_mm, p.yaw_deg)
+        pallet, _ = place(geom, nominal.as_array()[None], geom.pallet_center[None])
+        solid = seen | (rng.random(seen.size) < 0.3)
+        fitted = seen & (rng.random(seen.size) < 0.8)
+        args = (scan, geom, centers, yaws, solid, fitted, pallet[0, 0], nominal.yaw, params,
+                faces.height)  # fmt: skip
+        fast = unexplained(*args)
+        with kernel.numpy_path():
+            slow = unexplained(*args)
+        assert len(fast) == len(slow)
+        for a, b in zip(fast, slow, strict=True):
+            assert a.members is not None and b.members is not None
+            np.testing.assert_array_equal(a.members, b.members)
+            np.testing.assert_allclose(a.points, b.points, rtol=0, atol=1e-9)  # type: ignore[arg-type]
+            assert a.area_mm2 == pytest.approx(b.area_mm2, rel=1e-12)
+            assert a.height_above_mm == pytest.approx(b.height_above_mm, abs=1e-9)
+            pixels += b.members.size
+            flying += int(scan.flying[b.members].sum())
+            saturated += int(scan.saturated[b.members].sum())
+    assert pixels > 500 and flying > 20 and saturated > 20
+
+
+def test_compiled_presence_equals_numpy() -> None:
+    """Load-space scenes, the faces off their parcels and some of the others solid at random
+    (hiding parts of lower faces), the lenient and the strict test: the same counts, support,
+    verdicts and rim heights."""
+    from edge.detection.subpixel.presence import presence  # noqa: PLC0415
+
+    rng = np.random.default_rng(12)
+    present = absent = covered = 0
+    for scene, params in scenes():
+        scan, levels, faces, centers, yaws, seen = _verify_inputs(scene, rng)
+        geom = ModelGeometry.from_model(scene.model)
+        which = np.flatnonzero(geom.visible)
+        occluders = seen | (rng.random(seen.size) < 0.3)
+        for initial in (True, False):
+            args = (scan, levels, faces, geom, centers, yaws, which, occluders, params, initial)
+            fast = presence(*args)
+            with kernel.numpy_path():
+                slow = presence(*args)
+            for name in ("support", "expected", "covered", "present", "seen"):
+                np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), name)
+            np.testing.assert_allclose(fast.height, slow.height, rtol=0, atol=1e-9)
+            present += int(slow.present.sum())
+            absent += int((slow.seen & ~slow.present).sum())
+            covered += int((slow.covered > 0).sum())
+    assert present > 20 and absent > 5 and covered > 5

@@ -4,7 +4,9 @@ Compiled (:mod:`.compiled`), each else its numpy original: the face fit's
 Gauss-Newton steps (:mod:`.gauss_newton`); a level's face fractions
 (:func:`~.coverage.face_fraction`) and edge rows (:func:`~.faces._level_rows`);
 the scan's neighbourhoods (:mod:`.scan`) and ray methods (plane hits, slopes,
-footprints); which pixels see each face (:func:`~.sight.sight_pairs`); the
+footprints); which pixels see each face (:func:`~.sight.sight_pairs`) and
+presence (:func:`~.presence.presence`); the verification's unexplained points
+(:func:`~.unexplained.unexplained`, up to its blobs); the
 load's translation search (:func:`~.load.load_translation`); and face
 coordinates (:func:`local`; the shared stages and the paper pipeline keep
 calling :mod:`edge.detection.shared`'s). Both paths compute the same; the compiled one is used once
@@ -188,4 +190,15 @@ def _warm(compiled: Any) -> None:
     compiled.sight_pairs(
         two, two, np.array([[0.0, 0.0, -1.0]]), i, i, f, yes, half, f, f + 1.0, two, f + 1.0, f,
         np.array([0.0, 0.0, 3000.0]), 2.0, 1.0,
+    )  # fmt: skip
+    cam = np.array([0.0, 0.0, 3000.0])
+    compiled.unexplained_points(
+        yes, yes, two, np.ones(2), np.zeros(2), half, f + 1.0, f, np.zeros(2), np.ones(2), 0.0,
+        cam, np.ones(2), f + 1.0, yes, yes, two, f + 1.0, yes, f, down, f + 1.0, 1, 1,
+        np.zeros(4), 10.0, 0.5, 5,
+    )  # fmt: skip
+    compiled.presence_level(
+        two, two, i, yes, f, 0.0, 0, i, i, yes, half, f, f + 1.0, two, f + 1.0, f, cam, down,
+        2.0, 1.0, f, yes, f + 1.0, 10.0, np.zeros(1), np.zeros(1, dtype=np.intp),
+        np.zeros(1, dtype=np.intp),
     )  # fmt: skip

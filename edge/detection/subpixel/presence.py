@@ -10,14 +10,24 @@ rim height, fitted to the pixels that see it (its bulge apart).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
 from edge.detection.params import DetectionParams
+from edge.detection.shared import visibility
 from edge.detection.shared.geometry import ModelGeometry
 from edge.detection.shared.verdict import Presence
+from edge.detection.subpixel import kernel
 from edge.detection.subpixel.levels import Faces, Level
-from edge.detection.subpixel.rim import rim_heights
+from edge.detection.subpixel.rim import (
+    BULGE_PRIOR_MM,
+    MAX_BULGE_MM,
+    MIN_SIGMA_MM,
+    RIM_TRIM,
+    rim_heights,
+)
 from edge.detection.subpixel.scan import Scan
 from edge.detection.subpixel.sight import sight_pairs
 from edge.geometry import FloatArray
@@ -37,6 +47,12 @@ def presence(
 ) -> Presence:
     """Eq. 18 for the faces ``which`` at their poses; ``initial``: the lenient first test."""
     phi_c = params.coarse.phi_c_mm
+    phi_a = params.fine.phi_a_initial if initial else params.fine.phi_a
+    fast = kernel.compiled()
+    if fast is not None:
+        return _fused(
+            fast, scan, levels, faces, geom, centers, yaws, which, occluders, params, phi_a
+        )
     n = len(which)
     support = np.zeros(n)
     expected = np.zeros(n, dtype=int)
@@ -66,11 +82,63 @@ def presence(
         face = (np.abs(scan.height[pix] - top) <= phi_c) & ~scan.flying[pix]
         seen.append((k[face], u[face], v[face], pix[face]))
     height = _heights(scan, seen, geom.half[which], n)
-    phi_a = params.fine.phi_a_initial if initial else params.fine.phi_a
     return Presence.decide(
         np.round(support).astype(int), expected, covered, height, phi_a,
         params.fine.min_expected_pixels,
     )  # fmt: skip
+
+
+def _fused(
+    fast: Any,
+    scan: Scan,
+    levels: list[Level],
+    faces: Faces,
+    geom: ModelGeometry,
+    centers: FloatArray,
+    yaws: FloatArray,
+    which: NDArray[np.intp],
+    occluders: NDArray[np.bool_],
+    params: DetectionParams,
+    phi_a: float,
+) -> Presence:
+    """:func:`presence` with each level's pass one kernel (:func:`~.compiled.presence_level`),
+    then the rim heights of every face's points (:func:`~.compiled.rim_heights`)."""
+    f = kernel.floats
+    n = len(which)
+    support, expected, covered = np.zeros(n), np.zeros(n, dtype=np.intp), np.zeros(n, dtype=np.intp)
+    which, solid, level = kernel.ints(which), kernel.bools(occluders), kernel.ints(faces.level)
+    half, bases, tops, centers = f(faces.half), f(faces.base), f(faces.height), f(centers)
+    cos_yaw, sin_yaw, camera = f(np.cos(yaws)), f(np.sin(yaws)), f(scan.camera)
+    height, flying, sigma = f(scan.height), kernel.bools(scan.flying), f(scan.sigma)
+    direction = f(scan.direction)
+    seen = []
+    for li, lv in enumerate(levels):
+        got = fast.presence_level(
+            f(lv.region_hit), f(lv.region_slope), kernel.ints(lv.region),
+            kernel.bools(lv.region_usable), f(lv.region_fraction), float(lv.height), li, level,
+            which, solid, half, bases, tops, centers, cos_yaw, sin_yaw, camera, direction,
+            visibility.OCCLUSION_SHRINK_MM, visibility.HIGHER_MM, height, flying, sigma,
+            params.coarse.phi_c_mm, support, expected, covered,
+        )  # fmt: skip
+        seen.append(got)
+    rim = _fused_heights(fast, seen, f(geom.half[which]), n)
+    return Presence.decide(
+        np.round(support).astype(int), expected, covered, rim, phi_a,
+        params.fine.min_expected_pixels,
+    )  # fmt: skip
+
+
+def _fused_heights(fast: Any, seen: list[tuple[Any, ...]], half: FloatArray, n: int) -> FloatArray:
+    """:func:`_heights` from the levels' points (slots, u, v, heights, sigmas), compiled."""
+    if not seen:
+        return np.full(n, np.nan)
+    group, u, v, z, s = (
+        c[0] if len(seen) == 1 else np.concatenate(c) for c in zip(*seen, strict=True)
+    )
+    out: FloatArray = fast.rim_heights(
+        group, n, u, v, z, s, half, BULGE_PRIOR_MM, MAX_BULGE_MM, RIM_TRIM, MIN_SIGMA_MM
+    )
+    return out
 
 
 def _heights(

@@ -17,6 +17,8 @@ glossy top's highlight, and stay out.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
@@ -57,6 +59,10 @@ def unexplained(
     """
     tops = geom.tops if tops is None else tops
     vp = params.verify
+    fast = kernel.compiled()
+    if fast is not None:
+        return _fused(fast, scan, geom, centers, yaws, solid, fitted, pallet_center, pallet_yaw,
+                      params, tops)  # fmt: skip
     idx = np.flatnonzero(solid)
     box_c = np.vstack([centers[idx], pallet_center[None]])
     # A pixel straddling a fitted face's edge reports its footprint's mean, up to half a
@@ -96,6 +102,46 @@ def unexplained(
         scan.shape,
         np.concatenate([above[bad], np.full(glare.size + dazzled.size, vp.phi_f_mm)]),
         np.vstack([xy[bad], glare_xy, dazzled_xy]),
+        np.concatenate([area, glare_area, dazzled_area]),
+        vp.min_object_area_mm2,
+    )
+
+
+def _fused(
+    fast: Any,
+    scan: Scan,
+    geom: ModelGeometry,
+    centers: FloatArray,
+    yaws: FloatArray,
+    solid: NDArray[np.bool_],
+    fitted: NDArray[np.bool_],
+    pallet_center: FloatArray,
+    pallet_yaw: float,
+    params: DetectionParams,
+    tops: FloatArray,
+) -> list[UnexplainedBlob]:
+    """:func:`unexplained` with its boxes, raised points and glare in one kernel
+    (:func:`~.compiled.verify.unexplained_points`)."""
+    vp = params.verify
+    f = kernel.floats
+    turns = np.append(yaws, pallet_yaw)
+    margins = np.array(
+        [vp.edge_margin_mm, vp.hidden_margin_mm, vp.deck_margin_mm, vp.roi_margin_mm]
+    )
+    raised, above, xy, z, area, glare, glare_xy, glare_area = fast.unexplained_points(
+        kernel.bools(solid), kernel.bools(fitted), f(centers), f(np.cos(turns)), f(np.sin(turns)),
+        f(geom.half), f(tops), f(geom.bases), f(pallet_center), f(geom.pallet_half),
+        float(geom.deck_height), f(scan.camera), f(scan.pitch), f(scan.height),
+        kernel.bools(scan.usable), kernel.bools(scan.flying), f(scan.xy), f(scan.range_mm),
+        kernel.bools(scan.saturated), f(scan.low), f(scan.direction), f(scan.ray_length),
+        scan.shape[0], scan.shape[1], margins, float(vp.phi_f_mm), FLYING_SHARE, FLYING_REACH,
+    )  # fmt: skip
+    dazzled, dazzled_xy, dazzled_area = _dazzled(scan, raised, z, glare)
+    return group_blobs(
+        np.concatenate([raised, glare, dazzled]),
+        scan.shape,
+        np.concatenate([above, np.full(glare.size + dazzled.size, vp.phi_f_mm)]),
+        np.vstack([xy, glare_xy, dazzled_xy]),
         np.concatenate([area, glare_area, dazzled_area]),
         vp.min_object_area_mm2,
     )
@@ -153,14 +199,7 @@ def _glare(
         return sat, np.zeros((0, 2)), np.zeros(0)
     dirs = scan.direction[sat]
     meets = np.zeros(sat.size, dtype=bool)
-    fast = kernel.compiled()
-    if box_c.shape[0] > 1 and fast is not None:
-        f = kernel.floats
-        meets = fast.rays_over_boxes(
-            f(scan.camera), f(dirs), f(box_base[:-1]), f(box_top[:-1]), f(box_c[:-1]),
-            f(box_h[:-1]), f(np.cos(box_y[:-1])), f(np.sin(box_y[:-1])),
-        )  # fmt: skip
-    elif box_c.shape[0] > 1:
+    if box_c.shape[0] > 1:
         top = plane_hits(scan.camera, dirs[None], box_top[:-1, None])
         base = plane_hits(scan.camera, dirs[None], box_base[:-1, None])
         meets = np.asarray(

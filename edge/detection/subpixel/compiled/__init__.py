@@ -16,7 +16,9 @@
 - :mod:`.measure`: the load's translation search (:func:`level_score`), the
   moments (:func:`face_moments`), the walls (:func:`wall_shadows`,
   :func:`wall_points`), rim and face heights (:func:`rim_heights`,
-  :func:`probe_heights`).
+  :func:`probe_heights`);
+- :mod:`.verify`: the verification's points above the model (:func:`unexplained_points`)
+  and one level's presence pass (:func:`presence_level`).
 
 Each is its numpy original in one pass over pixels (× faces), without the
 temporaries. Sums run in another order than numpy's, so results agree with
@@ -63,6 +65,7 @@ from edge.detection.subpixel.compiled.rays import (
     sight_pairs,
     slopes,
 )
+from edge.detection.subpixel.compiled.verify import presence_level, unexplained_points
 
 __all__ = [
     "edge_candidates",
@@ -79,12 +82,14 @@ __all__ = [
     "plane_hits",
     "plane_hypotheses",
     "plane_scores",
+    "presence_level",
     "probe_heights",
     "rays_over_boxes",
     "refine_plane",
     "rim_heights",
     "sight_pairs",
     "slopes",
+    "unexplained_points",
     "wall_points",
     "wall_shadows",
 ]
