@@ -199,6 +199,6 @@ def _warm(compiled: Any) -> None:
     )  # fmt: skip
     compiled.presence_level(
         two, two, i, yes, f, 0.0, 0, i, i, yes, half, f, f + 1.0, two, f + 1.0, f, cam, down,
-        2.0, 1.0, f, yes, f + 1.0, 10.0, np.zeros(1), np.zeros(1, dtype=np.intp),
-        np.zeros(1, dtype=np.intp),
+        2.0, 1.0, f, yes, f + 1.0, 10.0, half, np.ones(4), np.zeros(1),
+        np.zeros(1, dtype=np.intp), np.zeros(1, dtype=np.intp), np.zeros(1),
     )  # fmt: skip

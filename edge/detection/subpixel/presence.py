@@ -32,6 +32,9 @@ from edge.detection.subpixel.scan import Scan
 from edge.detection.subpixel.sight import sight_pairs
 from edge.geometry import FloatArray
 
+# The rim fit's constants as :func:`~.compiled.presence_level` takes them.
+_RIM_CONSTANTS = np.array([BULGE_PRIOR_MM, MAX_BULGE_MM, RIM_TRIM, MIN_SIGMA_MM])
+
 
 def presence(
     scan: Scan,
@@ -101,44 +104,30 @@ def _fused(
     params: DetectionParams,
     phi_a: float,
 ) -> Presence:
-    """:func:`presence` with each level's pass one kernel (:func:`~.compiled.presence_level`),
-    then the rim heights of every face's points (:func:`~.compiled.rim_heights`)."""
+    """:func:`presence` with each level's pass, rim heights too, one kernel
+    (:func:`~.compiled.presence_level`)."""
     f = kernel.floats
     n = len(which)
     support, expected, covered = np.zeros(n), np.zeros(n, dtype=np.intp), np.zeros(n, dtype=np.intp)
+    height = np.full(n, np.nan)
     which, solid, level = kernel.ints(which), kernel.bools(occluders), kernel.ints(faces.level)
     half, bases, tops, centers = f(faces.half), f(faces.base), f(faces.height), f(centers)
     cos_yaw, sin_yaw, camera = f(np.cos(yaws)), f(np.sin(yaws)), f(scan.camera)
-    height, flying, sigma = f(scan.height), kernel.bools(scan.flying), f(scan.sigma)
+    z, flying, sigma = f(scan.height), kernel.bools(scan.flying), f(scan.sigma)
     direction = f(scan.direction)
-    seen = []
     for li, lv in enumerate(levels):
-        got = fast.presence_level(
+        fast.presence_level(
             f(lv.region_hit), f(lv.region_slope), kernel.ints(lv.region),
             kernel.bools(lv.region_usable), f(lv.region_fraction), float(lv.height), li, level,
             which, solid, half, bases, tops, centers, cos_yaw, sin_yaw, camera, direction,
-            visibility.OCCLUSION_SHRINK_MM, visibility.HIGHER_MM, height, flying, sigma,
-            params.coarse.phi_c_mm, support, expected, covered,
+            visibility.OCCLUSION_SHRINK_MM, visibility.HIGHER_MM, z, flying, sigma,
+            params.coarse.phi_c_mm, f(geom.half), _RIM_CONSTANTS, support, expected, covered,
+            height,
         )  # fmt: skip
-        seen.append(got)
-    rim = _fused_heights(fast, seen, f(geom.half[which]), n)
     return Presence.decide(
-        np.round(support).astype(int), expected, covered, rim, phi_a,
+        np.round(support).astype(int), expected, covered, height, phi_a,
         params.fine.min_expected_pixels,
     )  # fmt: skip
-
-
-def _fused_heights(fast: Any, seen: list[tuple[Any, ...]], half: FloatArray, n: int) -> FloatArray:
-    """:func:`_heights` from the levels' points (slots, u, v, heights, sigmas), compiled."""
-    if not seen:
-        return np.full(n, np.nan)
-    group, u, v, z, s = (
-        c[0] if len(seen) == 1 else np.concatenate(c) for c in zip(*seen, strict=True)
-    )
-    out: FloatArray = fast.rim_heights(
-        group, n, u, v, z, s, half, BULGE_PRIOR_MM, MAX_BULGE_MM, RIM_TRIM, MIN_SIGMA_MM
-    )
-    return out
 
 
 def _heights(

@@ -5,7 +5,7 @@
 against the surface and its 5x5 maximum, the ROI, their areas) and of its
 ``_glare``; :func:`presence_level` is one level's pass of
 :func:`~..presence.presence` (which pixels see each face, the counts and the
-support, the points for the rim heights).
+support, and the rim heights of the faces on the level).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from edge.detection.subpixel.compiled.measure import rim_heights
 from edge.detection.subpixel.compiled.rays import _ray_over_box, sight_pairs
 
 
@@ -203,25 +204,20 @@ def unexplained_points(
 def presence_level(
     hit, slope, region, usable, fraction, level_height, level, face_level, which, solid, half,
     bases, tops, centers, cos_yaw, sin_yaw, camera, direction, shrink, higher, height, flying,
-    sigma, phi_c, support, expected, covered,
+    sigma, phi_c, model_half, rim, support, expected, covered, rim_height,
 ):  # type: ignore[no-untyped-def]  # fmt: skip
     """One level's pass of :func:`~..presence.presence` for the faces ``which`` on it.
 
     ``hit``, ``slope``, ``region``, ``usable``, ``fraction``: the level's region pixels;
-    ``face_level`` (n,): every face's level. Adds each face's pixels to ``expected``,
-    ``covered`` and ``support`` (slots of ``which``) and returns the points that see
-    the face itself (slot, u, v, height, sigma) for its rim height.
+    ``face_level`` (n,): every face's level; ``model_half`` (n, 2): the parcels' half
+    sizes for the rim fit, ``rim`` its constants (bulge prior, largest bulge, trim, least
+    sigma). Adds each face's pixels to ``expected``, ``covered`` and ``support`` (slots
+    of ``which``) and writes the rim height of each face on the level to ``rim_height``.
     """
-    here = np.empty(which.size, dtype=np.intp)
-    f_n = 0
-    for k in range(which.size):
-        if face_level[which[k]] == level:
-            here[f_n] = k
-            f_n += 1
-    here = here[:f_n]
+    here = _on_level(face_level, which, level)
     mine = which[here]
-    dh = np.empty(f_n)
-    for f in range(f_n):
+    dh = np.empty(here.size)
+    for f in range(here.size):
         dh[f] = tops[mine[f]] - level_height
     slot, index, u, v = sight_pairs(
         hit, slope, direction, region, mine, dh, solid, half, bases, tops, centers, cos_yaw,
@@ -241,4 +237,25 @@ def presence_level(
         if abs(height[pix] - top) <= phi_c and not flying[pix]:
             group[m], u[m], v[m], z[m], s[m] = k, u[j], v[j], height[pix], sigma[pix]
             m += 1
-    return group[:m], u[:m], v[:m], z[:m], s[:m]
+    # Each face lies on one level: its rim fit takes only this level's points.
+    face_half = np.empty((which.size, 2))
+    for k in range(which.size):
+        face_half[k, 0], face_half[k, 1] = model_half[which[k], 0], model_half[which[k], 1]
+    got = rim_heights(
+        group[:m], which.size, u[:m], v[:m], z[:m], s[:m], face_half, rim[0], rim[1], rim[2],
+        rim[3],
+    )  # fmt: skip
+    for k in here:
+        rim_height[k] = got[k]
+
+
+@numba.njit(cache=True, inline="always")
+def _on_level(face_level, which, level):  # type: ignore[no-untyped-def]
+    """The slots of ``which`` whose face lies on ``level``."""
+    here = np.empty(which.size, dtype=np.intp)
+    f_n = 0
+    for k in range(which.size):
+        if face_level[which[k]] == level:
+            here[f_n] = k
+            f_n += 1
+    return here[:f_n]
