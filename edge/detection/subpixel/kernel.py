@@ -6,9 +6,11 @@ Gauss-Newton steps (:mod:`.gauss_newton`); a level's pixels
 and edge rows (:func:`~.faces.edge_rows`); the whole scan
 (:func:`~.scan.scan_frame`: labels, floor, ground frame, neighbourhoods) and its
 ray methods (plane hits, slopes, footprints); which pixels see each face
-(:func:`~.sight.sight_pairs`); the load's turn, translation search and pose
-(:func:`~.load.edge_yaw`, :func:`~.load.load_translation`, :func:`~.load.pose_from`);
-the moments' inputs (:func:`~.faces.moment_poses`); and face
+(:func:`~.sight.sight_pairs`) and presence (:func:`~.presence.presence`); the
+load's turn, translation search and pose (:func:`~.load.edge_yaw`,
+:func:`~.load.load_translation`, :func:`~.load.pose_from`); the moments' inputs
+(:func:`~.faces.moment_poses`); the verification's unexplained points
+(:func:`~.unexplained.unexplained`, up to its blobs); and face
 coordinates (:func:`local`; the shared stages and the paper pipeline keep
 calling :mod:`edge.detection.shared`'s). Both paths compute the same; the compiled one is used once
 :func:`load` has run in the process: a long-running appliance calls it
@@ -202,6 +204,17 @@ def _warm(compiled: Any) -> None:
     compiled.sight_pairs(
         two, two, np.array([[0.0, 0.0, -1.0]]), i, i, f, yes, half, f, f + 1.0, two, f + 1.0, f,
         np.array([0.0, 0.0, 3000.0]), 2.0, 1.0,
+    )  # fmt: skip
+    cam = np.array([0.0, 0.0, 3000.0])
+    compiled.unexplained_points(
+        yes, yes, two, np.ones(2), np.zeros(2), half, f + 1.0, f, np.zeros(2), np.ones(2), 0.0,
+        cam, np.ones(2), f + 1.0, yes, yes, two, f + 1.0, yes, f, down, f + 1.0, 1, 1,
+        np.zeros(4), 10.0, 0.5, 5,
+    )  # fmt: skip
+    compiled.presence_level(
+        two, two, i, yes, f, 0.0, 0, i, i, yes, half, f, f + 1.0, two, f + 1.0, f, cam, down,
+        2.0, 1.0, f, yes, f + 1.0, 10.0, half, np.ones(4), np.zeros(1),
+        np.zeros(1, dtype=np.intp), np.zeros(1, dtype=np.intp), np.zeros(1),
     )  # fmt: skip
     _warm_scan(compiled)
     _warm_load(compiled)

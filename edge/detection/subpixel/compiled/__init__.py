@@ -29,7 +29,9 @@
 - :mod:`.measure`: the load's translation search (:func:`level_score`), the
   moments (:func:`face_moments`), the walls (:func:`wall_shadows`,
   :func:`wall_points`), rim and face heights (:func:`rim_heights`,
-  :func:`probe_heights`).
+  :func:`probe_heights`);
+- :mod:`.verify`: the verification's points above the model (:func:`unexplained_points`)
+  and one level's presence pass (:func:`presence_level`).
 
 Each is its numpy original in one pass over pixels (× faces), without the
 temporaries. Sums run in another order than numpy's, so results agree with
@@ -87,6 +89,7 @@ from edge.detection.subpixel.compiled.scan import (
     ground_scan,
     scan_labels,
 )
+from edge.detection.subpixel.compiled.verify import presence_level, unexplained_points
 
 __all__ = [
     "edge_turn",
@@ -112,6 +115,7 @@ __all__ = [
     "plane_hypotheses",
     "plane_scores",
     "pose_move",
+    "presence_level",
     "probe_heights",
     "rays_over_boxes",
     "refine_plane",
@@ -119,6 +123,7 @@ __all__ = [
     "scan_labels",
     "sight_pairs",
     "slopes",
+    "unexplained_points",
     "visible_parts",
     "wall_points",
     "wall_shadows",
