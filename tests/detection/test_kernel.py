@@ -31,7 +31,7 @@ from edge.detection.subpixel.faces import (
     fit_faces,
     moment_poses,
 )
-from edge.detection.subpixel.levels import build_levels, group_heights, measured_tops
+from edge.detection.subpixel.levels import build_levels
 from edge.detection.subpixel.load import CELL_MM, _correlate, _observed, _raster
 from edge.detection.subpixel.rim import rim_heights
 from edge.detection.subpixel.scan import Scan, scan_frame
@@ -650,30 +650,6 @@ def test_compiled_load_shift_and_pose_equal_numpy() -> None:
                                            rtol=0, atol=1e-9)  # fmt: skip
                 assert kept.any() or fast_pose == start
     assert shifted >= 20
-
-
-def test_compiled_measured_tops_equal_numpy() -> None:
-    """The faces' heights measured level by level: the scenes' points as they are and moved
-    by a few mm (so the offsets are not nil), reaches wide and narrow (none at all too)."""
-    p = DEFAULT_PARAMS
-    rng = np.random.default_rng(11)
-    moved = 0
-    for scene, _ in scenes():
-        scan, _ = scan_frame(scene.frame, p.preprocess, p.refine)
-        assert isinstance(scan, Scan)
-        geom = ModelGeometry.from_model(scene.model)
-        solid = scan.height[scan.usable & ~scan.flying]
-        kept, _ = discard_above_cloud(geom, solid, p.coarse.upsilon)
-        seen = visible_among(geom.covered_by, kept)
-        groups = group_heights(geom.tops[seen], p.refine.above_tolerance_mm)
-        for shift, reach in ((0.0, p.coarse.phi_c_mm), (rng.uniform(-9, 9), 30.0), (4.0, 5.0)):
-            args = (solid + shift, geom.tops, seen, groups, reach)
-            fast = measured_tops(*args)
-            with kernel.numpy_path():
-                slow = measured_tops(*args)
-            np.testing.assert_allclose(fast, slow, 0, 1e-9)
-            moved += int(np.any(np.abs(slow - geom.tops) > 1.0))
-    assert moved > len(scenes())
 
 
 def _verify_inputs(scene: SimulatedScene, rng: np.random.Generator):  # type: ignore[no-untyped-def]

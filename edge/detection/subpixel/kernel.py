@@ -159,7 +159,6 @@ def _warm(compiled: Any) -> None:
         f + 1.0, f + 1.0, nine, nine, eight, f - 1.0, f + 1.0, 3000.0, f, 2.5, 8.0, 10.0, 0.0,
         5.0,
     )  # fmt: skip
-    compiled.measured_tops(f, f, yes, f, f, 20.0, 8.0, 1.0, 10)
     compiled.level_pixels(
         i, 100.0, 100.0, 100.0, f, f + 1.0, np.array([0.0, 0.0, 3000.0]), np.eye(3), np.ones(2),
         np.array([[0.0, 0.0, -1.0]]), np.zeros(1, dtype=np.bool_), f + 90.0, f + 100.0, f,

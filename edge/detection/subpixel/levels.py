@@ -258,13 +258,6 @@ def measured_tops(
     pixels within :data:`OFFSET_WINDOW_MM` of the level's heights, refined to
     the median offset of those pixels.
     """
-    fast = kernel.compiled()
-    if fast is not None and groups:
-        lows, highs = (kernel.floats([g[i] for g in groups]) for i in (0, 1))
-        return fast.measured_tops(  # type: ignore[no-any-return]
-            kernel.floats(solid), kernel.floats(tops), kernel.bools(seen), lows, highs,
-            float(reach), OFFSET_WINDOW_MM, OFFSET_STEP_MM, MIN_LEVEL_PIXELS,
-        )  # fmt: skip
     out = np.asarray(tops, dtype=float).copy()
     for k, (lo, hi) in enumerate(groups):
         below = groups[k - 1][1] if k > 0 else -np.inf

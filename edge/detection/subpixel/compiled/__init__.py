@@ -14,8 +14,7 @@
   :func:`neighbourhood`, :func:`neighbour_flags`, :func:`ground_rays`) and the
   floor plane (:func:`plane_hypotheses`, :func:`plane_scores`, :func:`refine_plane`);
 - :mod:`.levels`: :func:`level_pixels`, a level's region and what its pixels
-  measure (``levels.make_level``) in one call, and the faces' measured heights
-  (:func:`measured_tops`);
+  measure (``levels.make_level``) in one call;
 - :mod:`.moments`: the moments' inputs: each face's visible part
   (:func:`visible_parts`) and which face owns each face pixel of a level
   (:func:`owned_pixels`);
@@ -59,7 +58,7 @@ from edge.detection.subpixel.compiled.grid import (
     plane_scores,
     refine_plane,
 )
-from edge.detection.subpixel.compiled.levels import level_pixels, measured_tops
+from edge.detection.subpixel.compiled.levels import level_pixels
 from edge.detection.subpixel.compiled.load import (
     edge_turn,
     load_shift,
@@ -106,7 +105,6 @@ __all__ = [
     "level_score",
     "load_shift",
     "local",
-    "measured_tops",
     "neighbour_extremes",
     "neighbour_flags",
     "neighbourhood",
