@@ -32,8 +32,11 @@ def level_pixels(
     region, region_hit, region_slope = _region(candidates, height, box_lo, box_hi, camera,
                                                direction)  # fmt: skip
     h = np.full(region.size, height)
+    # A banded level; as a value, not the literal True, which would compile face_fraction
+    # once more (for a bool literal) beside the one the Python callers use.
+    has_band = hi_band >= lo_band
     fraction, usable = face_fraction(
-        region, h, lo_band, hi_band, True, z_px, high, low, sigma, usable_px, range_mm,
+        region, h, lo_band, hi_band, has_band, z_px, high, low, sigma, usable_px, range_mm,
         amp_high, amp_low, nb_height, nb_amp, nb_step, dir_z, ray_length, camera[2], surfaces,
         noise_sigmas, face_tol, above_tol, modulation_k, min_contrast,
     )  # fmt: skip
