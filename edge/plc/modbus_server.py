@@ -134,34 +134,45 @@ class _ClientHandler(ServerRequestHandler):
             taken = int(super().callback_data(data[used:], addr))
             pdu, self.last_pdu = self.last_pdu, None  # served below, not by handle_later
             if pdu is not None:
-                task = self.loop.create_task(self._serve(pdu, self.last_addr))
-                self._serving.add(task)  # the loop holds tasks weakly
-                task.add_done_callback(self._serving.discard)
+                # The loop holds tasks weakly; _serve drops its own at its end (a done
+                # callback would cost the loop one more turn per request).
+                self._serving.add(self.loop.create_task(self._serve(pdu, self.last_addr)))
             if taken == 0:
                 break  # the start of a frame: wait for the rest
             used += taken
         return used
 
+    def handle_later(self) -> None:
+        """Not used: :meth:`callback_data` starts one :meth:`_serve` per request, in order.
+
+        pymodbus calls this once per request to start :meth:`handle_request` through
+        ``run_coroutine_threadsafe``: a wake-up of the loop through its self-pipe and two
+        more futures per poll, which cost as much CPU as serving the request itself.
+        """
+
     async def handle_request(self) -> None:
-        """Not used: :meth:`callback_data` starts one :meth:`_serve` per request, in order."""
+        """Not used (see :meth:`handle_later`)."""
 
     async def _serve(self, pdu: ModbusPDU, addr: Any) -> None:
         """Serve the request as the unit the link routes it to; answer as the unit asked."""
-        self.server.seen()
-        asked = pdu.dev_id
-        unit = self.server.route(asked)
-        response: ModbusPDU
-        if unit is None:
-            response = ExceptionResponse(pdu.function_code, ExcCodes.GATEWAY_NO_RESPONSE)
-        else:
-            try:
-                response = await pdu.datastore_update(self.server.context, unit)  # type: ignore[arg-type]
-            except Exception:  # a bug: answer like a device failure, keep serving
-                logger.exception("Modbus: request from %s failed", self.peer)
-                response = ExceptionResponse(pdu.function_code, ExcCodes.DEVICE_FAILURE)
-        response.transaction_id = pdu.transaction_id
-        response.dev_id = asked
-        self.server_send(response, addr)
+        try:
+            self.server.seen()
+            asked = pdu.dev_id
+            unit = self.server.route(asked)
+            response: ModbusPDU
+            if unit is None:
+                response = ExceptionResponse(pdu.function_code, ExcCodes.GATEWAY_NO_RESPONSE)
+            else:
+                try:
+                    response = await pdu.datastore_update(self.server.context, unit)  # type: ignore[arg-type]
+                except Exception:  # a bug: answer like a device failure, keep serving
+                    logger.exception("Modbus: request from %s failed", self.peer)
+                    response = ExceptionResponse(pdu.function_code, ExcCodes.DEVICE_FAILURE)
+            response.transaction_id = pdu.transaction_id
+            response.dev_id = asked
+            self.server_send(response, addr)
+        finally:
+            self._serving.discard(asyncio.current_task())  # type: ignore[arg-type]
 
 
 def _in(host: str, networks: Networks) -> bool:
