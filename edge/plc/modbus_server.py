@@ -9,7 +9,9 @@ requests that arrive in one TCP segment it serves the first only. Here:
 
 - :class:`_Decoder` checks each request first (:func:`~edge.plc.modbus_pdu.check_request`)
   and turns a refused one into a PDU that answers with the right exception;
-- :class:`_ClientHandler` serves every request in a segment, in order; drops
+- :class:`_ClientHandler` serves every request in a segment, in order (and
+  keeps the start of a request that the segment cuts, which pymodbus drops
+  when it sends an answer); drops
   frames that are not Modbus; closes a connection whose stream cannot be
   followed; answers the unit ids the link accepts (and echoes the one asked),
   refuses others with exception 11; and keeps the allow-list.
@@ -141,6 +143,13 @@ class _ClientHandler(ServerRequestHandler):
                 break  # the start of a frame: wait for the rest
             used += taken
         return used
+
+    def send(self, data: bytes, addr: tuple[Any, ...] | None = None) -> None:
+        """pymodbus's send, which empties the receive buffer (a client's habit: one request,
+        then its answer); kept here, since the start of the next request may wait there."""
+        waiting = self.recv_buffer
+        super().send(data, addr)
+        self.recv_buffer = waiting
 
     def handle_later(self) -> None:
         """Not used: :meth:`callback_data` starts one :meth:`_serve` per request, in order.

@@ -572,6 +572,20 @@ def test_requests_in_one_segment_are_all_answered_in_order(modbus_link: ModbusSe
     assert answers[2][7:] == b"\x84\x01"  # input registers are not served
 
 
+def test_a_request_cut_by_the_segment_waits_for_its_rest(modbus_link: ModbusServerLink) -> None:
+    """One segment holds a request and the first bytes of the next: answering the first
+    must not lose them (pymodbus empties its receive buffer when it sends)."""
+    second = adu(2, READ_STATE)
+    with socket.create_connection(("127.0.0.1", modbus_link.port), timeout=5) as s:
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        s.sendall(adu(1, READ_STATE) + second[:4])
+        first = recv_adu(s)  # answered: the cut request is in the server's buffer now
+        s.sendall(second[4:])
+        answer = recv_adu(s)
+    assert first[:2] == b"\x00\x01" and first[7:] == bytes([3, 2, 0, StateCode.READY])
+    assert answer[:2] == b"\x00\x02" and answer[7:] == bytes([3, 2, 0, StateCode.READY])
+
+
 def test_a_frame_that_is_not_modbus_is_dropped_and_the_connection_serves_on(
     modbus_link: ModbusServerLink,
 ) -> None:
