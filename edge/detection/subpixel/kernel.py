@@ -192,13 +192,7 @@ def _warm(compiled: Any) -> None:
         np.zeros(8),
     )  # fmt: skip
     compiled.rim_heights(i, 1, f, f, f, f + 1.0, half, 3.0, 20.0, 3.0, 0.5)
-    yes2 = np.ones(2, dtype=np.bool_)
-    compiled.ground_rays(cloud[:2].copy(), yes2, yes2, 2, np.eye(3), np.zeros(3))
     compiled.probe_heights(two, f, two, two, f, half, f, f, i, 2.5, f + 1.0, np.zeros(10))
-    img = np.zeros((2, 2))
-    compiled.neighbour_extremes(img)
-    compiled.neighbourhood(img, img)
-    compiled.neighbour_flags(img > 0)
     compiled.level_score(centers, half, yaws, np.zeros(2), 3, 3, two, f + 1.0, 1, 20.0)
     compiled.sight_pairs(
         two, two, np.array([[0.0, 0.0, -1.0]]), i, i, f, yes, half, f, f + 1.0, two, f + 1.0, f,

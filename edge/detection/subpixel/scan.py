@@ -313,28 +313,23 @@ def _ground_scan(
     plane: tuple[FloatArray, float],
     params: RefineParams,
 ) -> Scan:
-    """Every pixel's ray and point in the ground frame, with its neighbourhood's extremes."""
+    """Every pixel's ray and point in the ground frame, with its neighbourhood's extremes
+    (the numpy path; :func:`_compiled_ground_scan` is the compiled one)."""
     rows, cols = frame.shape
     n = rows * cols
     rotation, origin = ground_transform(*plane)
     camera = -rotation @ origin
-    fast = kernel.compiled()
-    if fast is not None:
-        pitch, direction, ray_length, xy, height = fast.ground_rays(
-            cam, valid, usable, cols, rotation, camera
-        )
-    else:
-        r_idx, c_idx = np.divmod(np.arange(n), cols)
-        a, b = line_fit(c_idx[valid], cam[valid, 0] / cam[valid, 2])
-        c, d = line_fit(r_idx[valid], cam[valid, 1] / cam[valid, 2])
-        model_dir = np.stack([a * c_idx + b, c * r_idx + d, np.ones(n)], axis=1)
-        valid_dir = cam / np.where(valid, cam[:, 2], 1.0)[:, None]
-        direction = np.where(valid[:, None], valid_dir, model_dir) @ rotation.T
-        ray_length = np.linalg.norm(direction, axis=1)
-        pitch = np.array([a, c])
-        ground = cam @ rotation.T + camera
-        height = np.where(usable, ground[:, 2], np.nan)
-        xy = np.where(usable[:, None], ground[:, :2], np.nan)
+    r_idx, c_idx = np.divmod(np.arange(n), cols)
+    a, b = line_fit(c_idx[valid], cam[valid, 0] / cam[valid, 2])
+    c, d = line_fit(r_idx[valid], cam[valid, 1] / cam[valid, 2])
+    model_dir = np.stack([a * c_idx + b, c * r_idx + d, np.ones(n)], axis=1)
+    valid_dir = cam / np.where(valid, cam[:, 2], 1.0)[:, None]
+    direction = np.where(valid[:, None], valid_dir, model_dir) @ rotation.T
+    ray_length = np.linalg.norm(direction, axis=1)
+    pitch = np.array([a, c])
+    ground = cam @ rotation.T + camera
+    height = np.where(usable, ground[:, 2], np.nan)
+    xy = np.where(usable[:, None], ground[:, :2], np.nan)
     amplitude = (
         np.ones(n)
         if frame.amplitude is None
@@ -342,22 +337,13 @@ def _ground_scan(
     )
     solid = usable & ~flying
     solid_img = np.where(solid, height, np.nan).reshape(rows, cols)
-    fast = kernel.compiled()
-    if fast is not None:
-        nb_height, nb_amp, low, high, amp_low, amp_high = fast.neighbourhood(
-            solid_img, amplitude.reshape(rows, cols)
-        )
-    else:
-        nb_height, nb_amp = _neighbourhood(solid_img, amplitude.reshape(rows, cols))
-        low, high, amp_low, amp_high = _height_extremes(nb_height, nb_amp)
+    nb_height, nb_amp = _neighbourhood(solid_img, amplitude.reshape(rows, cols))
+    low, high, amp_low, amp_high = _height_extremes(nb_height, nb_amp)
     sigma = range_noise(height, amplitude, solid)
     tol = np.maximum(params.face_tolerance_mm, NOISE_SIGMAS * sigma)
     with np.errstate(invalid="ignore"):
         step = solid & (high > height + tol) & (low < height - tol)
-    if fast is not None:
-        nb_step = fast.neighbour_flags(step.reshape(rows, cols))
-    else:
-        nb_step = _shifted(step.reshape(rows, cols), False).reshape(8, -1)
+    nb_step = _shifted(step.reshape(rows, cols), False).reshape(8, -1)
     return Scan(
         shape=(rows, cols),
         camera=camera,
@@ -459,11 +445,6 @@ def _shifted(img: NDArray[Any], fill: float | bool) -> NDArray[Any]:
 
 def _neighbour_extremes(range_img: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Nearest and farthest neighbour distance of each pixel (nan without neighbours)."""
-    fast = kernel.compiled()
-    if fast is not None:
-        near: FloatArray
-        near, far = fast.neighbour_extremes(range_img)
-        return near, far
     nb = _shifted(range_img, np.nan)
     return np.fmin.reduce(nb, axis=0).reshape(-1), np.fmax.reduce(nb, axis=0).reshape(-1)
 

@@ -10,8 +10,8 @@
 - :mod:`.rays`: the scan's ray methods (:func:`plane_hits`, :func:`slopes`,
   :func:`footprints`), face coordinates (:func:`local`), occlusion
   (:func:`rays_over_boxes`) and which pixels see each face (:func:`sight_pairs`);
-- :mod:`.grid`: the scan's passes over the pixel grid (:func:`neighbour_extremes`,
-  :func:`neighbourhood`, :func:`neighbour_flags`, :func:`ground_rays`) and the
+- :mod:`.grid`: the scan's passes over the pixel grid (``neighbour_extremes``,
+  ``neighbourhood``, ``neighbour_flags``, ``ground_rays``: called by :mod:`.scan`) and the
   floor plane (:func:`plane_hypotheses`, :func:`plane_scores`, :func:`refine_plane`);
 - :mod:`.levels`: :func:`level_pixels`, a level's region and what its pixels
   measure (``levels.make_level``) in one call;
@@ -50,10 +50,6 @@ from __future__ import annotations
 from edge.detection.subpixel.compiled.coverage import face_fraction
 from edge.detection.subpixel.compiled.fit import gn_steps
 from edge.detection.subpixel.compiled.grid import (
-    ground_rays,
-    neighbour_extremes,
-    neighbour_flags,
-    neighbourhood,
     plane_hypotheses,
     plane_scores,
     refine_plane,
@@ -98,16 +94,12 @@ __all__ = [
     "floor_fit",
     "footprints",
     "gn_steps",
-    "ground_rays",
     "ground_scan",
     "level_edge_rows",
     "level_pixels",
     "level_score",
     "load_shift",
     "local",
-    "neighbour_extremes",
-    "neighbour_flags",
-    "neighbourhood",
     "owned_pixels",
     "plane_hits",
     "plane_hypotheses",
