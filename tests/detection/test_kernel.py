@@ -24,15 +24,10 @@ from edge.detection.shared.heights import probe_heights
 from edge.detection.shared.visibility import discard_above_cloud, plane_hits
 from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
-from edge.detection.subpixel.faces import (
-    _owned_pixels,
-    _visible_parts,
-    edge_rows,
-    fit_faces,
-    moment_poses,
-)
+from edge.detection.subpixel.faces import edge_rows, fit_faces
 from edge.detection.subpixel.levels import build_levels
 from edge.detection.subpixel.load import CELL_MM, _correlate, _observed, _raster
+from edge.detection.subpixel.moments import _owned_pixels, _visible_parts, moment_poses
 from edge.detection.subpixel.rim import rim_heights
 from edge.detection.subpixel.scan import Scan, scan_frame
 from edge.detection.subpixel.sight import sight_pairs

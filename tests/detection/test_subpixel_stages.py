@@ -14,7 +14,6 @@ from edge.detection.shared.geometry import LoadPose, ModelGeometry, nominal_pose
 from edge.detection.shared.visibility import discard_above_cloud
 from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
-from edge.detection.subpixel.faces import _holds_more
 from edge.detection.subpixel.gauss_newton import (
     Unknowns,
     apply_step,
@@ -24,6 +23,7 @@ from edge.detection.subpixel.gauss_newton import (
 )
 from edge.detection.subpixel.levels import build_levels, group_heights, measured_tops
 from edge.detection.subpixel.load import deck_pose, edge_yaw, load_translation
+from edge.detection.subpixel.moments import _holds_more
 from edge.detection.subpixel.rim import rim_heights
 from edge.detection.subpixel.scan import Scan, scan_frame
 from edge.detection.subpixel.unexplained import unexplained

@@ -48,9 +48,10 @@ from edge.detection.shared.heights import probe_heights
 from edge.detection.shared.verdict import Fit, LoadFit, bad_frame, finish
 from edge.detection.shared.visibility import discard_above_cloud
 from edge.detection.subpixel import kernel
-from edge.detection.subpixel.faces import fit_faces, moment_poses
+from edge.detection.subpixel.faces import fit_faces
 from edge.detection.subpixel.levels import Faces, Level, build_levels
 from edge.detection.subpixel.load import deck_pose, fit_load
+from edge.detection.subpixel.moments import moment_poses
 from edge.detection.subpixel.presence import presence
 from edge.detection.subpixel.scan import Scan, scan_frame
 from edge.detection.subpixel.unexplained import unexplained

@@ -9,7 +9,7 @@ ray methods (plane hits, slopes, footprints); which pixels see each face
 (:func:`~.sight.sight_pairs`) and presence (:func:`~.presence.presence`); the
 load's turn, translation search and pose (:func:`~.load.edge_yaw`,
 :func:`~.load.load_translation`, :func:`~.load.pose_from`); the moments' inputs
-(:func:`~.faces.moment_poses`); the verification's unexplained points
+(:func:`~.moments.moment_poses`); the verification's unexplained points
 (:func:`~.unexplained.unexplained`, up to its blobs); and face
 coordinates (:func:`local`; the shared stages and the paper pipeline keep
 calling :mod:`edge.detection.shared`'s). Both paths compute the same; the compiled one is used once

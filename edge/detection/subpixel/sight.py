@@ -1,6 +1,6 @@
 """Which pixels can see each face where it lies: inside its outline, no higher box in the way.
 
-Presence (:mod:`.presence`) and the moments (:func:`~.faces.moment_poses`)
+Presence (:mod:`.presence`) and the moments (:func:`~.moments.moment_poses`)
 judge each face on these pixels. They come as (face, pixel) pairs, face by
 face, so that the sums over every face's pixels are one ``bincount`` each for
 all faces of a level rather than a loop of small calls per face.

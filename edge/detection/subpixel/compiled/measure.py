@@ -72,7 +72,7 @@ def face_moments(
     hit, area, owner, owned, todo, slots, seen_at, seen_area, half, centers, yaws, pitch,
     max_turn, consts,
 ):  # type: ignore[no-untyped-def]  # fmt: skip
-    """:func:`~..faces._face_moments` (and ``_holds_more``) for the faces ``todo``, in place.
+    """:func:`~..moments._face_moments` (and ``_holds_more``) for the faces ``todo``, in place.
 
     ``hit``, ``area``, ``owner``, ``owned`` (K, ...): the level's face pixels and the member
     slot that owns each; ``slots`` (T,): each todo face's member slot; ``seen_at``,

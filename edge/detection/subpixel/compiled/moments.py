@@ -16,7 +16,7 @@ def owned_pixels(
     xy, pixels, on_face, area, holes_hit, holes_area, center, cos_yaw, sin_yaw, half, pitch,
     reach,
 ):  # type: ignore[no-untyped-def]  # fmt: skip
-    """:func:`~..faces._owned_pixels`: the level's face pixels and inner holes, their owners.
+    """:func:`~..moments._owned_pixels`: the level's face pixels and inner holes, their owners.
 
     ``xy``: the scan's points; ``pixels``, ``on_face``, ``area``: the level's; ``center``,
     ``cos_yaw``, ``sin_yaw``, ``half`` (F, ...): the member faces. A hole counts when it lies
@@ -49,7 +49,7 @@ def owned_pixels(
         best = np.inf
         for f in range(f_n):
             gu, gv = _outside(hit[k, 0], hit[k, 1], center, cos_yaw, sin_yaw, half, f)
-            # Euclidean outside a face, depth inside (see faces._owned_pixels).
+            # Euclidean outside a face, depth inside (see moments._owned_pixels).
             d = math.hypot(max(gu, 0.0), max(gv, 0.0)) if gu > 0 or gv > 0 else max(gu, gv)
             if d < best:
                 best, owner[k] = d, f
@@ -61,7 +61,7 @@ def owned_pixels(
 def visible_parts(
     slot, index, hit, slope, pixels, dh, height, n, camera_z, rotation, pitch, direction
 ):  # type: ignore[no-untyped-def]
-    """:func:`~..faces._visible_parts`' sums over the (face, pixel) pairs of ``sight_pairs``.
+    """:func:`~..moments._visible_parts`' sums over the (face, pixel) pairs of ``sight_pairs``.
 
     Each pair's point is its pixel's ray at its face's height (``dh`` above the plane of
     ``hit``), weighted by its footprint's area there. Returns, per face slot (``n``), the
