@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 import sqlite3
 import threading
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -33,6 +34,9 @@ from typing import Any
 from urllib.parse import quote
 
 from edge.errors import EdgeError
+
+# How long a file's opener waits before it asks again to switch the file to WAL.
+WAL_RETRY_S = 0.01
 
 logger = logging.getLogger(__name__)
 
@@ -102,6 +106,7 @@ class Database:
         self.schema = schema
         self.error = error
         self.read_only = read_only
+        self.busy_timeout_s = busy_timeout_s
         self._lock = threading.RLock()
         self._conn: sqlite3.Connection | None = None
         kind = schema.kind
@@ -139,10 +144,17 @@ class Database:
     def found_version(self) -> int:
         """The file's schema version (0: a new, empty file); refuses foreign and newer files."""
         kind, want = self.schema.kind, self.schema.application_id
-        db = self._db()
-        version = db.execute("PRAGMA user_version").fetchone()[0]
-        app = db.execute("PRAGMA application_id").fetchone()[0]
-        tables = db.execute("SELECT COUNT(*) FROM sqlite_schema").fetchone()[0]
+        # One statement, one snapshot: read one by one, a file another process is creating
+        # could show its tables without yet its id.
+        version, app, tables = (
+            self._db()
+            .execute(
+                "SELECT (SELECT user_version FROM pragma_user_version),"
+                " (SELECT application_id FROM pragma_application_id),"
+                " (SELECT COUNT(*) FROM sqlite_schema)"
+            )
+            .fetchone()
+        )
         if (version, app, tables) == (0, 0, 0):
             if self.read_only:
                 raise self.error(f"{self.path}: an empty file, not a {kind}")
@@ -162,7 +174,17 @@ class Database:
         return int(version)
 
     def _use_wal(self) -> None:
-        mode = self._db().execute("PRAGMA journal_mode=WAL").fetchone()[0]
+        # Two processes switching a new file to WAL at once: SQLite answers one "database is
+        # locked" at once, without waiting the busy timeout (it would deadlock): try again.
+        deadline = time.monotonic() + self.busy_timeout_s
+        while True:
+            try:
+                mode = self._db().execute("PRAGMA journal_mode=WAL").fetchone()[0]
+                break
+            except sqlite3.OperationalError as err:
+                if "locked" not in str(err) or time.monotonic() >= deadline:
+                    raise
+                time.sleep(WAL_RETRY_S)
         if str(mode).lower() != "wal":
             raise self.error(
                 f"{self.path}: the file system does not allow WAL mode "

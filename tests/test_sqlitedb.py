@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import sqlite3
+import time
+from multiprocessing import Queue
 from pathlib import Path
 
 import pytest
@@ -235,3 +238,38 @@ def test_without_an_application_id_other_tables_still_tell_a_foreign_file(tmp_pa
     db = Database(tmp_path / "new.sqlite", plain, ThingError)
     assert db.read("PRAGMA application_id") == [(0,)] and db.read("PRAGMA user_version") == [(1,)]
     db.close()
+
+
+def _open_at(path: Path, start: float, results: Queue) -> None:  # type: ignore[type-arg]
+    """A process that opens ``path`` at ``start`` (as the cell and its listener do)."""
+    while time.time() < start:
+        pass
+    try:
+        Database(path, SCHEMA_2, ThingError, busy_timeout_s=5.0).close()
+        results.put("ok")
+    except Exception as err:  # noqa: BLE001 - every failure goes back to the test
+        results.put(repr(err))
+
+
+def test_processes_creating_one_new_file_at_once_all_open_it(tmp_path: Path) -> None:
+    """Four processes opening a new file at the same moment, 20 times: each open succeeds.
+
+    Before, about one open in ten failed: a reader saw the tables of a file another process
+    had just created without yet its id, or switching to WAL met the other's switch.
+    """
+    context = multiprocessing.get_context("fork")
+    failures = []
+    for round_ in range(20):
+        path = tmp_path / f"{round_}.sqlite3"
+        results = context.Queue()
+        start = time.time() + 0.05
+        openers = [context.Process(target=_open_at, args=(path, start, results)) for _ in range(4)]
+        for p in openers:
+            p.start()
+        failures += [r for r in (results.get(timeout=30) for _ in openers) if r != "ok"]
+        for p in openers:
+            p.join(30)
+        db = open_db(path, SCHEMA_2)
+        assert db.found_version() == 2
+        db.close()
+    assert not failures, failures[:3]
