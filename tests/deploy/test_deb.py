@@ -244,8 +244,11 @@ def test_install_upgrade_remove_purge(machine: None, lintian: Lint) -> None:
     assert indexes and all(i.with_suffix(".1.nbc").is_file() for i in indexes), indexes
     assert all(i.stat().st_uid == user.pw_uid for i in indexes)  # numba writes where it caches
     assert not list(VENV.rglob("*.nbi"))  # not in the package folder, which is root's
-    warm = kernels_warmed_up()  # loaded from that cache, nothing compiled
-    assert warm["in_use"] and warm["compiled"] == 0 and warm["from_cache"] == len(indexes), warm
+    # Loaded from that cache, nothing compiled. The cache holds more kernels than the warm-up
+    # loads: those only other kernels call are compiled into their callers too.
+    warm = kernels_warmed_up()
+    assert warm["in_use"] and warm["compiled"] == 0, warm
+    assert 0 < int(str(warm["from_cache"])) <= len(indexes), warm
     assert Path(str(warm["cache"])).parent.parent == STATE / "cache", warm
 
     # ---- upgrade: the edited configuration and the state stay
@@ -262,8 +265,9 @@ def test_install_upgrade_remove_purge(machine: None, lintian: Lint) -> None:
     assert "LOUD" in CONFIG.read_text()  # dpkg kept the admin's file, as it was
     CONFIG.write_text(edited)
     assert stale.is_dir()  # not warmed up: nothing removed
-    warm = kernels_warmed_up()  # the same files as before: the same cache, and the stale one goes
-    assert warm["in_use"] and warm["compiled"] == 0 and warm["from_cache"] == len(indexes), warm
+    warm_again = kernels_warmed_up()  # the same files as before: the same cache; the stale goes
+    assert warm_again["in_use"] and warm_again["compiled"] == 0, warm_again
+    assert warm_again["from_cache"] == warm["from_cache"], (warm_again, warm)
     assert kernel_caches() == indexes and not stale.exists()
     assert (STATE / "models.sqlite3").read_bytes() == b"the cell's model store"
     assert (STATE / "frames").is_dir() and STATE.stat().st_uid == user.pw_uid
