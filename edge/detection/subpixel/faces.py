@@ -21,7 +21,7 @@ are first caught by the moments of the pixels each face owns
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -202,11 +202,7 @@ def edge_rows(
     parts: list[tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp], int]] = []
     fractions: list[FloatArray] = []
     n_rows = 0
-    for li, lv in enumerate(levels):
-        members = np.flatnonzero(present & (faces.level == li))
-        if members.size == 0 or not moving[members].any() or lv.pixels.size == 0:
-            continue
-        dh = faces.offset(members, levels)
+    for li, lv, members, dh in _row_levels(levels, faces, present, moving):
         rows, pr, pf = _level_rows(
             lv, faces, members, dh, centers, yaws, moving, shadows, blur, params
         )
@@ -214,9 +210,7 @@ def edge_rows(
         fractions.append(lv.fraction[rows])
         n_rows += rows.size
     if not parts:
-        empty = np.zeros(0)
-        e = np.zeros(0, dtype=np.intp)
-        return EdgeRows(0, e, e, empty, empty, empty, empty, empty, empty, np.zeros((0, 2)), empty)
+        return _no_rows()
     # Each pair's point: where the pixel's ray meets its face's own height.
     hit = np.concatenate(
         [
@@ -258,11 +252,7 @@ def _compiled_edge_rows(
     """:func:`edge_rows` with one compiled call a level (:mod:`.compiled.rows`)."""
     pieces = []
     n_rows = 0
-    for li, lv in enumerate(levels):
-        members = np.flatnonzero(present & (faces.level == li))
-        if members.size == 0 or not moving[members].any() or lv.pixels.size == 0:
-            continue
-        dh = faces.offset(members, levels)
+    for _, lv, members, dh in _row_levels(levels, faces, present, moving):
         piece = fast.level_edge_rows(
             *_candidate_args(lv, faces, members, dh, centers, yaws, moving, shadows, blur, params),
             kernel.ints(members), lv.fraction, lv.e_col, lv.e_row, n_rows,
@@ -270,12 +260,47 @@ def _compiled_edge_rows(
         n_rows += piece[-1].size
         pieces.append(piece)
     if not pieces:
-        empty = np.zeros(0)
-        e = np.zeros(0, dtype=np.intp)
-        return EdgeRows(0, e, e, empty, empty, empty, empty, empty, empty, np.zeros((0, 2)), empty)
+        return _no_rows()
     if len(pieces) == 1:
         return EdgeRows(n_rows, *pieces[0])
     return EdgeRows(n_rows, *(np.concatenate(column) for column in zip(*pieces, strict=True)))
+
+
+def _row_levels(
+    levels: list[Level], faces: Faces, present: NDArray[np.bool_], moving: NDArray[np.bool_]
+) -> Iterator[tuple[int, Level, NDArray[np.intp], FloatArray]]:
+    """The levels with a moving face and pixels: (index, level, its present faces, their
+    heights above it)."""
+    for li, lv in enumerate(levels):
+        members = np.flatnonzero(present & (faces.level == li))
+        if members.size == 0 or not moving[members].any() or lv.pixels.size == 0:
+            continue
+        yield li, lv, members, faces.offset(members, levels)
+
+
+def _no_rows() -> EdgeRows:
+    empty = np.zeros(0)
+    e = np.zeros(0, dtype=np.intp)
+    return EdgeRows(0, e, e, empty, empty, empty, empty, empty, empty, np.zeros((0, 2)), empty)
+
+
+def _reach_box(
+    pitch: float,
+    faces: Faces,
+    members: NDArray[np.intp],
+    centers: FloatArray,
+    moving: NDArray[np.bool_],
+    blur: float,
+    params: RefineParams,
+) -> tuple[float, FloatArray, FloatArray]:
+    """How far outside a moving face a pixel can still render it, and the box (lo, hi) of
+    the pixels that can: the moving faces' circumcircles grown by that."""
+    reach = pitch / 2 + blur + EDGE_SLACK_MM + params.max_step_mm
+    movers = members[moving[members]]
+    radius = np.hypot(*faces.half[movers].T)[:, None]
+    lo = (centers[movers] - radius).min(axis=0) - reach
+    hi = (centers[movers] + radius).max(axis=0) + reach
+    return reach, lo, hi
 
 
 def _candidate_args(
@@ -292,11 +317,7 @@ def _candidate_args(
 ) -> tuple[Any, ...]:
     """The compiled ``edge_candidates``' arguments for one level's ``members``."""
     pitch = lv.pitch
-    reach = pitch / 2 + blur + EDGE_SLACK_MM + params.max_step_mm
-    movers = members[moving[members]]
-    radius = np.hypot(*faces.half[movers].T)[:, None]
-    lo = (centers[movers] - radius).min(axis=0) - reach
-    hi = (centers[movers] + radius).max(axis=0) + reach
+    reach, lo, hi = _reach_box(pitch, faces, members, centers, moving, blur, params)
     f = kernel.floats
     yaw = yaws[members]
     return (
@@ -320,11 +341,7 @@ def _level_rows(
 ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
     """One level's rows (indices into its pixels) and their (row, member) pairs (numpy path)."""
     pitch = lv.pitch
-    reach = pitch / 2 + blur + EDGE_SLACK_MM + params.max_step_mm
-    movers = members[moving[members]]
-    radius = np.hypot(*faces.half[movers].T)[:, None]
-    lo = (centers[movers] - radius).min(axis=0) - reach
-    hi = (centers[movers] + radius).max(axis=0) + reach
+    reach, lo, hi = _reach_box(pitch, faces, members, centers, moving, blur, params)
     half = faces.half[members]
     box = np.flatnonzero(np.all((lv.hit >= lo) & (lv.hit <= hi), axis=1))
     u, v = geometry.local_at(lv.hit[box], lv.slope[box], dh, centers[members], yaws[members])
