@@ -330,11 +330,7 @@ def _ground_scan(
     ground = cam @ rotation.T + camera
     height = np.where(usable, ground[:, 2], np.nan)
     xy = np.where(usable[:, None], ground[:, :2], np.nan)
-    amplitude = (
-        np.ones(n)
-        if frame.amplitude is None
-        else np.maximum(frame.amplitude.reshape(-1).astype(np.float64), MIN_AMPLITUDE)
-    )
+    amplitude = _amplitude(frame)
     solid = usable & ~flying
     solid_img = np.where(solid, height, np.nan).reshape(rows, cols)
     nb_height, nb_amp = _neighbourhood(solid_img, amplitude.reshape(rows, cols))
@@ -382,11 +378,7 @@ def _compiled_ground_scan(
     ``labels``: valid, usable, flying and saturated pixels."""
     valid, usable, flying, saturated = labels
     rows, cols = frame.shape
-    amplitude = (
-        np.ones(rows * cols)
-        if frame.amplitude is None
-        else np.maximum(frame.amplitude.reshape(-1).astype(np.float64), MIN_AMPLITUDE)
-    )
+    amplitude = _amplitude(frame)
     out = kernel.compiled().ground_scan(
         cam, valid, usable, flying, amplitude, kernel.floats(plane[0]),
         float(plane[1]), cols, float(params.face_tolerance_mm), _NOISE_CONSTS,
@@ -417,6 +409,13 @@ def _compiled_ground_scan(
         saturated=saturated,
         flying_count=int(flying_count),
     )
+
+
+def _amplitude(frame: Frame) -> FloatArray:
+    """Each pixel's returned light, at least MIN_AMPLITUDE (ones for a frame without it)."""
+    if frame.amplitude is None:
+        return np.ones(frame.shape[0] * frame.shape[1])
+    return np.maximum(frame.amplitude.reshape(-1).astype(np.float64), MIN_AMPLITUDE)
 
 
 def range_noise(height: FloatArray, amplitude: FloatArray, solid: NDArray[np.bool_]) -> FloatArray:
