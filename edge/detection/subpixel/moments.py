@@ -109,8 +109,7 @@ def _visible_parts(
     Only pixels that tell about the level can be a face's own: its visible
     part is made of those too, less the ones a higher box hides.
     """
-    region = np.flatnonzero(lv.region_usable)
-    hit0, slope, pixels = lv.region_hit[region], lv.region_slope[region], lv.region[region]
+    hit0, slope, pixels = lv.hit, lv.slope, lv.pixels  # the region's usable pixels
     dh = faces.height[which] - lv.height
     pairs = sight_pairs(
         scan, hit0, slope, pixels, which, dh, faces.half, faces.base, faces.height, centers,
