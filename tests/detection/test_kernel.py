@@ -26,7 +26,7 @@ from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
 from edge.detection.subpixel.faces import edge_rows, fit_faces
 from edge.detection.subpixel.levels import build_levels
-from edge.detection.subpixel.load import CELL_MM, _correlate, _observed, _raster
+from edge.detection.subpixel.load import CELL_MM, _correlate, _observed, _raster, best_shift
 from edge.detection.subpixel.moments import _owned_pixels, _visible_parts, moment_poses
 from edge.detection.subpixel.rim import rim_heights
 from edge.detection.subpixel.scan import Scan, scan_frame
@@ -645,6 +645,40 @@ def test_compiled_load_shift_and_pose_equal_numpy() -> None:
                                            rtol=0, atol=1e-9)  # fmt: skip
                 assert kept.any() or fast_pose == start
     assert shifted >= 20
+
+
+def test_best_shift_takes_the_least_of_equal_scores_in_both_paths() -> None:
+    """The translation's peak: the highest score to a thousandth within the search, of equal
+    ones the least shift, of equally far ones the first in row order. Made cases with
+    their answers, then grids full of ties: the compiled choice is the numpy one."""
+    from edge.detection.subpixel.compiled.load import best_shift as compiled  # noqa: PLC0415
+
+    margin, cell, search = 4, 5.0, 20.0
+    centre = (margin, margin)
+
+    def grid(cells: dict[tuple[int, int], float]) -> np.ndarray:
+        score = np.zeros((2 * margin + 1, 2 * margin + 1))
+        for (i, j), value in cells.items():
+            score[centre[0] + i, centre[1] + j] = value
+        return score
+
+    cases = [
+        ({(2, -1): 7.0}, (10.0, -5.0)),  # one peak
+        ({(4, 4): 99.0, (1, 1): 3.0}, (5.0, 5.0)),  # the corner lies beyond the search
+        ({(1, 0): 6.0, (0, 1): 6.0, (-1, 0): 6.0, (2, 2): 6.0}, (-5.0, 0.0)),  # first in row order
+        ({(0, 0): 5.0, (3, 0): 5.0004}, (0.0, 0.0)),  # equal to a thousandth: the least
+        ({(0, 0): 5.0, (3, 0): 5.002}, (15.0, 0.0)),  # higher by more: the far one
+    ]
+    for cells, expected in cases:
+        score = grid(cells)
+        assert best_shift(score, margin, cell, search) == expected
+        assert compiled(score, margin, cell, search) == expected
+    rng = np.random.default_rng(13)
+    for _ in range(300):
+        score = rng.integers(0, 3, (2 * margin + 1, 2 * margin + 1)) + rng.choice(
+            [0.0, 1e-4, 4e-3], (2 * margin + 1, 2 * margin + 1)
+        )
+        assert compiled(score, margin, cell, search) == best_shift(score, margin, cell, search)
 
 
 def _verify_inputs(scene: SimulatedScene, rng: np.random.Generator):  # type: ignore[no-untyped-def]

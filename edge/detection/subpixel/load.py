@@ -250,14 +250,26 @@ def load_translation(
         total += cells * CELL_MM**2
     if covered < MIN_TOP_SHARE * total:
         return start
-    shift = (np.indices(score.shape).reshape(2, -1).T - margin) * CELL_MM
+    dx, dy = best_shift(score, margin, CELL_MM, params.placement.search_mm)
+    return LoadPose(start.x + dx, start.y + dy, start.yaw)
+
+
+def best_shift(
+    score: FloatArray, margin: int, cell: float, search_mm: float
+) -> tuple[float, float]:
+    """The shift (mm) of the highest ``score`` within ``search_mm``; ``score[i, j]`` is the
+    shift ``((i - margin) * cell, (j - margin) * cell)``.
+
+    Scores count to a thousandth of a mm², so that rounding never picks among equal ones;
+    of equally good shifts (a plateau: faces larger than what is seen of them), the least,
+    and of equally far ones the first in row order (``compiled.load.best_shift`` does the same).
+    """
+    shift = (np.indices(score.shape).reshape(2, -1).T - margin) * cell
     distance = np.hypot(*shift.T)
-    # Scores to a thousandth of a mm², so that rounding never picks among equal ones; of
-    # equally good shifts (a plateau: faces larger than what is seen of them), the least.
-    flat = np.where(distance <= params.placement.search_mm, np.round(score.reshape(-1), 3), -np.inf)
+    flat = np.where(distance <= search_mm, np.round(score.reshape(-1), 3), -np.inf)
     best = np.flatnonzero(flat == flat.max())
     dx, dy = shift[best[np.argmin(distance[best])]]
-    return LoadPose(start.x + float(dx), start.y + float(dy), start.yaw)
+    return float(dx), float(dy)
 
 
 def _compiled_translation(

@@ -178,7 +178,7 @@ def load_shift(
         total += cells * cell**2
     if covered < min_share * total:
         return 0.0, 0.0, False
-    dx, dy = _peak(score, margin, cell, search_mm)
+    dx, dy = best_shift(score, margin, cell, search_mm)
     return dx, dy, True
 
 
@@ -202,7 +202,7 @@ def _grid(centers, half, yaws, members, cell):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(cache=True, inline="always")
-def _peak(score, margin, cell, search_mm):  # type: ignore[no-untyped-def]
+def best_shift(score, margin, cell, search_mm):  # type: ignore[no-untyped-def]
     """The shift of the highest score (to a thousandth) within the search, the least of
     equals (the first in row order)."""
     side = score.shape[0]
