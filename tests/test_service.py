@@ -25,18 +25,10 @@ from cellrig import OK, Rig, make_rig
 from edge.errors import PlcInitError
 from edge.frame import Frame
 from edge.health import HealthServer
+from edge.kernel_cache import kernel_build_key, kernel_cache_dir, load_kernels
 from edge.notify import Notifier
 from edge.plc.codes import StateCode
-from edge.service import (
-    EXIT_FORCED,
-    EXIT_OK,
-    WARM_UP_BUDGET_S,
-    Service,
-    kernel_build_key,
-    kernel_cache_dir,
-    last_cycle,
-    load_kernels,
-)
+from edge.service import EXIT_FORCED, EXIT_OK, WARM_UP_BUDGET_S, Service, last_cycle
 
 WAIT_S = 10.0
 
@@ -329,7 +321,7 @@ def test_the_compiled_kernels_are_loaded_before_ready_for_the_edge_pipeline(
 ) -> None:
     loads: list[tuple[Path | None, list[str]]] = []
     monkeypatch.setattr(
-        "edge.service.kernel.load",
+        "edge.kernel_cache.kernel.load",
         lambda cache_dir=None: loads.append((cache_dir, notify.drain())) or True,
     )
     config = replace(rig.config, detection=replace(rig.config.detection, method=method))
@@ -360,7 +352,7 @@ def test_the_watchdog_is_fed_only_after_ready_however_slow_the_start_up(
         time.sleep(0.6)
         return True
 
-    monkeypatch.setattr("edge.service.kernel.load", compiling)
+    monkeypatch.setattr("edge.kernel_cache.kernel.load", compiling)
     health = rig.cell.health
 
     def slow_health() -> dict[str, object]:
@@ -407,7 +399,7 @@ def test_the_cell_and_its_plc_side_peer_start_once_the_kernels_are_loaded(
         events.append("robot")
         yield
 
-    monkeypatch.setattr("edge.service.kernel.load", compiling)
+    monkeypatch.setattr("edge.kernel_cache.kernel.load", compiling)
     service = make_service(rig, plc_peer=robot)
     serving = Serving(service)
     wait_until(lambda: service.started, "started")
@@ -425,7 +417,7 @@ def test_a_signal_while_the_kernels_compile_stops_without_announcing_ready(
         service.handle_exit(signal.SIGTERM, None)
         return True
 
-    monkeypatch.setattr("edge.service.kernel.load", interrupted)
+    monkeypatch.setattr("edge.kernel_cache.kernel.load", interrupted)
     assert service.serve() == EXIT_OK
     fields = notify.drain()
     assert "READY=1" not in fields and "WATCHDOG=1" not in fields and "STOPPING=1" in fields

@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def cmd_warm_up(args: argparse.Namespace) -> int:
     """Exit 0 when the kernels are in use (or the configured detection has none), else 1."""
-    from edge.service import load_kernels  # imports numba: only when asked
+    from edge.kernel_cache import load_kernels  # imports numba: only when asked
 
     kernels = load_kernels(cell_config(args.config))
     if args.json:
