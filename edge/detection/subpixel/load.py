@@ -228,23 +228,14 @@ def load_translation(
     shape = np.ceil((corners.reshape(-1, 2).max(axis=0) - lo) / CELL_MM).astype(int) + 1
     margin = int(np.ceil(params.placement.search_mm / CELL_MM))
     score, covered, total = np.zeros((2 * margin + 1, 2 * margin + 1)), 0.0, 0.0
-    fast = kernel.compiled()
     for li, lv in enumerate(levels):
         mine = members[faces.level[members] == li]
         if mine.size == 0 or not lv.on_face.any():
             continue
-        if fast is not None:
-            term, seen_area, cells = fast.level_score(
-                kernel.floats(centers[mine]), kernel.floats(geom.half[mine]),
-                kernel.floats(yaws[mine]), kernel.floats(lo), int(shape[0]), int(shape[1]),
-                kernel.floats(lv.hit[lv.on_face]), kernel.floats(lv.area[lv.on_face]), margin,
-                CELL_MM,
-            )  # fmt: skip
-        else:
-            template = _raster(centers[mine], geom.half[mine], yaws[mine], lo, shape)
-            observed = _observed(lv, lo - margin * CELL_MM, shape + 2 * margin)
-            term = _correlate(observed, template)
-            seen_area, cells = observed.sum(), template.sum()
+        template = _raster(centers[mine], geom.half[mine], yaws[mine], lo, shape)
+        observed = _observed(lv, lo - margin * CELL_MM, shape + 2 * margin)
+        term = _correlate(observed, template)
+        seen_area, cells = observed.sum(), template.sum()
         score += term
         covered += seen_area
         total += cells * CELL_MM**2
