@@ -211,36 +211,44 @@ def parcel_results(
     """One entry per model parcel: the fine pose of those found, the coarse pose of the rest."""
     final = fit.final
     found = {int(i): k for k, i in enumerate(fit.candidates) if final.present[k]}
-    ratio = {int(i): float(final.ratio[k]) for k, i in enumerate(fit.candidates)}
+    ratio = dict(zip(fit.candidates.tolist(), final.ratio.tolist(), strict=True))
+    # Every parcel's numbers at once, as Python floats (one array call, not one per parcel).
+    yaw_f = wrap_half_turn_deg(np.degrees(fit.yaws_f)).tolist()
+    turn = wrap_half_turn_deg(np.degrees(fit.yaws_f - fit.yaws_c)).tolist()
+    yaw_c = wrap_half_turn_deg(np.degrees(fit.yaws_c)).tolist()
+    at_f, at_c = fit.centers_f.tolist(), fit.centers_c.tolist()
+    moved = (fit.centers_f - fit.centers_c).tolist()
+    height = final.height.tolist()
     out = []
     for i, parcel in enumerate(model.parcels):
         if i in found:
-            k = found[i]
+            (x, y), (dx, dy) = at_f[i], moved[i]
             out.append(
                 ParcelResult(
                     parcel.id,
                     True,
                     True,
-                    float(fit.centers_f[i, 0]),
-                    float(fit.centers_f[i, 1]),
-                    float(final.height[k]),
-                    float(wrap_half_turn_deg(np.degrees(fit.yaws_f[i]))),
-                    float(fit.centers_f[i, 0] - fit.centers_c[i, 0]),
-                    float(fit.centers_f[i, 1] - fit.centers_c[i, 1]),
-                    float(wrap_half_turn_deg(np.degrees(fit.yaws_f[i] - fit.yaws_c[i]))),
+                    x,
+                    y,
+                    height[found[i]],
+                    yaw_f[i],
+                    dx,
+                    dy,
+                    turn[i],
                     ratio[i],
-                )
+                )  # fmt: skip
             )
         else:
+            x, y = at_c[i]
             out.append(
                 ParcelResult(
                     parcel.id,
                     bool(geom.visible[i]),
                     bool(not geom.visible[i] and kept[i]),
-                    float(fit.centers_c[i, 0]),
-                    float(fit.centers_c[i, 1]),
+                    x,
+                    y,
                     float(geom.tops[i]),
-                    float(wrap_half_turn_deg(np.degrees(fit.yaws_c[i]))),
+                    yaw_c[i],
                     support=ratio.get(i, 0.0),
                 )
             )
