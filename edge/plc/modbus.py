@@ -19,15 +19,23 @@ once. It notes when a client last asked anything (:class:`PlcLost` after
 ``peer_timeout_s`` of silence). An optional allow-list closes connections
 from other addresses at once.
 
-The appliance's own writes go through ``server.async_setValues`` on the loop:
-each group of a step is applied before any client request is served, so a
-published result is one atomic update.
+The appliance's side never waits for the loop. Its writes land in an outbox
+(the bytes each register should hold next, under a lock) and the action
+copies the whole outbox into the registers at the start of the next client
+request, before that request is read or written (the action's documented
+right: "update registers (affect the current and future responses)"). A step
+is put in the outbox whole, so a client sees all of its groups or none of
+them: a published result is one atomic update. The PLC's accepted writes are
+copied the other way, into a mirror of its request registers that
+:meth:`ModbusServerLink.poll` reads. Neither side wakes the other's thread,
+so a publish or a poll costs no round trip through the loop's self-pipe.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import struct
 import threading
 import time
 from concurrent.futures import TimeoutError as FutureTimeout
@@ -37,11 +45,9 @@ from pymodbus.constants import ExcCodes
 from pymodbus.simulator import DataType, SimData, SimDevice
 
 from edge.errors import PlcError, PlcInitError
-from edge.plc.codec import bytes_to_registers, registers_to_bytes
 from edge.plc.config import PlcConfig
 from edge.plc.handshake import PlcBack, PlcEvent, PlcLost
 from edge.plc.link import Clock, RegisterLink, SpanGroup
-from edge.plc.modbus_pdu import READ_HOLDING, WRITE_MULTIPLE
 from edge.plc.modbus_server import TcpServer
 from edge.plc.regmap import Field, RegisterMap
 
@@ -80,7 +86,12 @@ class ModbusServerLink(RegisterLink):
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._server: TcpServer | None = None
-        self._app_access = False
+        # Shared with the loop's thread, under _shared: the appliance's bytes the clients
+        # see from the next request on (dirty byte spans: start -> end), and the PLC's.
+        self._shared = threading.Lock()
+        self._outbox = bytearray(regmap.size)
+        self._dirty: dict[int, int] = {}
+        self._requested = bytearray(regmap.size)
         self._last_client = 0.0
         self._peer_lost = False
         self._unknown_unit_logged = False
@@ -139,10 +150,19 @@ class ModbusServerLink(RegisterLink):
         self._loop = self._thread = self._server = None
 
     def _read_request(self) -> bytes | None:
-        return self._call(self._read_async(), "read the request registers")
+        with self._shared:
+            return bytes(self._requested)
 
     def _write(self, groups: list[SpanGroup]) -> None:
-        self._call(self._write_async(groups), "write registers")
+        """Put a step's groups in the outbox, all at once: the next client request sees
+        every one of them (their order no longer matters, nothing is seen in between)."""
+        with self._shared:
+            for group in groups:
+                for start, data in group:
+                    end = start + len(data)
+                    self._outbox[start:end] = data
+                    if self._dirty.get(start, 0) < end:
+                        self._dirty[start] = end
 
     def wait(self, timeout: float) -> None:
         """Up to ``timeout`` s, ended by a client's accepted write: a trigger is served at once,
@@ -203,51 +223,39 @@ class ModbusServerLink(RegisterLink):
         sockets = getattr(server.transport, "sockets", None)
         return int(sockets[0].getsockname()[1]) if sockets else self.config.port
 
-    async def _read_async(self) -> bytes:
-        assert self._server is not None
-        image = bytearray(self.regmap.size)
-        self._app_access = True
-        try:
-            for start, end in self._request_spans:
-                regs = await self._server.async_getValues(
-                    self.unit_id, READ_HOLDING, start // 2, (end - start) // 2
-                )
-                image[start:end] = registers_to_bytes(regs)  # type: ignore[arg-type]
-        finally:
-            self._app_access = False
-        return bytes(image)
-
-    async def _write_async(self, groups: list[SpanGroup]) -> None:
-        assert self._server is not None
-        # No await below suspends (the action never waits), so no client request is
-        # served between these calls: the groups land as one update, in order.
-        self._app_access = True
-        try:
-            for group in groups:
-                for start, data in group:
-                    await self._server.async_setValues(
-                        self.unit_id, WRITE_MULTIPLE, start // 2, bytes_to_registers(data)
-                    )
-        finally:
-            self._app_access = False
-
     async def _action(
         self,
         function_code: int,
-        _start: int,
+        start_address: int,
         address: int,
         count: int,
-        _registers: list[int],
+        registers: list[int],
         values: list[int] | list[bool] | None,
     ) -> ExcCodes | None:
-        if self._app_access or values is None:
+        # pymodbus reads or writes ``registers`` right after this returns, with no await
+        # in between: what the outbox holds is what this request sees.
+        with self._shared:
+            if self._dirty:
+                self._deliver(start_address, registers)
+        if values is None:
             return None
-        refused = self._check_client_write(address, count, [int(v) for v in values])
+        written = [int(v) for v in values]
+        refused = self._check_client_write(address, count, written)
         if refused is None:
-            # The datastore takes the values before this loop runs anything else (no await
-            # follows), so a poll the flag wakes reads them.
-            self._written.set()
+            data = struct.pack(f">{count}H", *written)
+            with self._shared:
+                self._requested[2 * address : 2 * (address + count)] = data
+            self._written.set()  # after the mirror has the values: the poll it wakes sees them
         return refused
+
+    def _deliver(self, start_address: int, registers: list[int]) -> None:
+        """Copy the outbox's dirty spans into the datastore's registers (under ``_shared``)."""
+        for start, end in self._dirty.items():
+            first = start // 2 - start_address
+            registers[first : first + (end - start) // 2] = struct.unpack(
+                f">{(end - start) // 2}H", self._outbox[start:end]
+            )
+        self._dirty.clear()
 
     def _check_client_write(self, address: int, count: int, values: list[int]) -> ExcCodes | None:
         for i in range(count):

@@ -26,7 +26,8 @@ from edge.plc.doc import map_markdown
 from edge.plc.handshake import PickedReport, PlcBack, PlcLost, TriggerRequest
 from edge.plc.link import PlcLink
 from edge.plc.modbus import ModbusServerLink
-from edge.plc.regmap import RegisterMap
+from edge.plc.codec import registers_to_bytes
+from edge.plc.regmap import RegisterMap, read_windows
 from edge.result import Detection, ParcelResult, Verdict
 
 DT = ModbusClientMixin.DATATYPE
@@ -356,6 +357,58 @@ def test_torn_reads_are_always_detected_through_result_seq(
         thread.join(10.0)
         cell.close()
     assert mixed >= 5 and accepted >= 5, (mixed, accepted)
+
+
+def test_one_read_never_sees_part_of_an_answer(
+    modbus_link: ModbusServerLink, modbus_map: RegisterMap
+) -> None:
+    """A poller reading one window (header, pallet id, first slots) as fast as it can while
+    results change: each read shows one whole state, never a step half applied."""
+
+    def answer(job: int) -> Detection:  # every value of result k says k
+        parcels = tuple(
+            ParcelResult(f"P{i}", True, True, float(job), 10.0 * i, 900.0, 0.0) for i in range(20)
+        )
+        return Detection(f"ONE-{job}", Verdict.OK, (), parcels)
+
+    window = read_windows(modbus_map)[0]
+    inside = [f for f in modbus_map.fields if f.address + f.registers <= sum(window)]
+    slots = [f for f in inside if f.name.startswith("parcels[") and f.name.endswith("].x")]
+    assert len(slots) >= 5  # the window holds the header and several slots
+    cell = Cell(modbus_link, answer=answer).start()
+    stop = threading.Event()
+
+    def writer() -> None:
+        with ModbusRobot(modbus_map, "127.0.0.1", modbus_link.port) as plc:
+            job = 1
+            while not stop.is_set():
+                plc.request(job)
+                job += 1
+
+    thread = threading.Thread(target=writer, daemon=True)
+    thread.start()
+    busy, jobs = 0, set()
+    try:
+        with ModbusRobot(modbus_map, "127.0.0.1", modbus_link.port) as poller:
+            deadline = time.monotonic() + 20.0
+            while (busy < 3 or len(jobs) < 100) and time.monotonic() < deadline:
+                image = registers_to_bytes(poller.read_registers(*window))
+                values = {f.name: _decode(image, f) for f in inside}
+                job = values["result_job_id"]
+                if job == 0:  # busy (or before the first answer): no result at all
+                    busy += 1
+                    assert values["verdict"] == 0, f"a result without its job id: {values}"
+                    continue
+                jobs.add(job)
+                stamps = {values[f.name] for f in slots}
+                whole = stamps == {float(job)} and values["pallet_id"] == f"ONE-{job}"
+                assert whole, f"job {job}'s header over another block: {values}"
+                assert values["state"] == StateCode.READY and values["verdict"] == 1, values
+    finally:
+        stop.set()
+        thread.join(10.0)
+        cell.close()
+    assert busy >= 3 and len(jobs) >= 100, (busy, len(jobs))  # enough changes were seen
 
 
 def _until(condition, timeout: float = 5.0) -> None:  # type: ignore[no-untyped-def]
