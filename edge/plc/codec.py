@@ -20,9 +20,11 @@ clipped. Strings are ASCII, padded with NUL bytes.
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from decimal import ROUND_HALF_UP, Decimal
 
 from edge.errors import PlcValueError
@@ -50,16 +52,26 @@ def scaled_integer(value: int | float, scale: float) -> int:
     fraction of the cost (a result block has hundreds of fields). Near a half,
     and for integers beyond a float's 53 bits, the decimal quotient decides.
     """
-    q = value / scale
-    if math.isfinite(q) and not (isinstance(value, int) and abs(value) > _EXACT_INT):
-        a = abs(q)
-        whole = math.floor(a)
-        fraction = a - whole  # exact in binary floating point
-        if abs(fraction - 0.5) > _TIE_MARGIN * (1.0 + a):
-            n = whole + (1 if fraction > 0.5 else 0)
-            return n if q >= 0 else -n
-    exact = Decimal(value) if isinstance(value, int) else Decimal(repr(value))
+    if not (isinstance(value, int) and abs(value) > _EXACT_INT):
+        n = _round_clear(value / scale)
+        if n is not None:
+            return n
+    exact = Decimal(value) if isinstance(value, int) else Decimal(repr(float(value)))
     return round_half_away(exact / Decimal(repr(scale)))
+
+
+def _round_clear(q: float) -> int | None:
+    """``q`` rounded to the nearest integer if its fraction is clearly away from one half
+    (then float arithmetic gives the exact answer); ``None`` when the decimal form must decide."""
+    if not math.isfinite(q):
+        return None
+    a = abs(q)
+    whole = math.floor(a)
+    fraction = a - whole  # exact in binary floating point
+    if abs(fraction - 0.5) <= _TIE_MARGIN * (1.0 + a):
+        return None
+    n = whole + (1 if fraction > 0.5 else 0)
+    return n if q >= 0 else -n
 
 
 def to_raw(f: Field, value: Value) -> Value:
@@ -101,7 +113,22 @@ def from_raw(f: Field, raw: Value) -> Value:
         return raw
     if f.type == "float32":
         return float(raw) * f.scale
+    divisor = _divisor(f.scale)
+    if divisor is not None and abs(int(raw)) <= _EXACT_INT:
+        # raw × scale is exactly raw / divisor, and a float division is correctly
+        # rounded: the same float as the decimal product gives.
+        return int(raw) / divisor
     return float(Decimal(int(raw)) * Decimal(repr(f.scale)))
+
+
+@functools.lru_cache(maxsize=64)
+def _divisor(scale: float) -> int | None:
+    """The integer ``1 / scale`` when that is exact in decimal (0.1, 0.01, 0.5 ...), else None."""
+    exact = Decimal(repr(scale))
+    inverse = 1 / exact
+    if inverse != inverse.to_integral_value() or exact * int(inverse) != 1:
+        return None
+    return int(inverse)
 
 
 def encode_into(image: bytearray, f: Field, value: Value) -> None:
@@ -155,11 +182,133 @@ def encode_values(
 
     Returns the fields written, in map order. Unknown names are an error (a bug).
     """
-    fields = sorted((regmap[name] for name in values), key=lambda f: (f.byte_offset, f.bit or 0))
+    fields = sorted((regmap[name] for name in values), key=_position)
     raws = [to_raw(f, values[f.name]) for f in fields]
     for f, raw in zip(fields, raws, strict=True):
         _put_raw(image, f, raw)
     return fields
+
+
+class Encoded(Mapping[str, Value]):
+    """Field values checked and turned into raw values once (:meth:`Encoder.check`).
+
+    A mapping of the engineering values, like any group of a step's writes, that
+    also carries the raws and the byte spans they cover: writing it into an image
+    (:meth:`put`) checks and rounds nothing again.
+    """
+
+    def __init__(
+        self,
+        values: Mapping[str, Value],
+        writers: tuple[Callable[[bytearray, Value], None], ...],
+        raws: list[Value],
+        byte_spans: tuple[tuple[int, int], ...],
+    ) -> None:
+        self._values = values
+        self._writers = writers
+        self._raws = raws
+        self.spans = byte_spans  # (start, end) of the bytes the fields cover, map order
+
+    def __getitem__(self, name: str) -> Value:
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def __repr__(self) -> str:
+        return f"Encoded({dict(self._values)!r})"
+
+    def put(self, image: bytearray) -> None:
+        """Write the raws into ``image`` (nothing else changes)."""
+        for write, raw in zip(self._writers, self._raws, strict=True):
+            write(image, raw)
+
+
+class Encoder:
+    """One map's fields ready to encode: a raw function and a writer per field, built once.
+
+    :meth:`check` gives what :func:`encode_values` would write, with the same
+    rounding and the same errors, at a fraction of the cost (a result block
+    has over a hundred fields): an integer field's raw is computed in float
+    arithmetic when that is exact (:func:`_round_clear`) and by :func:`to_raw`
+    otherwise, which also says what is wrong with a value.
+    """
+
+    _LAYOUTS = 64  # distinct field sets remembered (a handshake writes a handful)
+
+    def __init__(self, regmap: RegisterMap) -> None:
+        self.regmap = regmap
+        self._raw = {f.name: _raw_function(f) for f in regmap.fields}
+        self._writer = {f.name: _writer(f) for f in regmap.fields}
+        self._layouts: dict[tuple[str, ...], _Layout] = {}
+
+    def check(self, values: Mapping[str, Value]) -> Encoded:
+        """``values`` checked and encoded; :class:`PlcValueError` names the first bad field.
+
+        Unknown names are an error (a bug), as in :func:`encode_values`.
+        """
+        layout = self._layout(tuple(values))
+        raws = [raw(values[name]) for name, raw in zip(layout.names, layout.raw, strict=True)]
+        return Encoded(values, layout.writers, raws, layout.spans)
+
+    def _layout(self, names: tuple[str, ...]) -> _Layout:
+        layout = self._layouts.get(names)
+        if layout is None:
+            fields = sorted((self.regmap[n] for n in names), key=_position)
+            layout = _Layout(
+                tuple(f.name for f in fields),
+                tuple(self._raw[f.name] for f in fields),
+                tuple(self._writer[f.name] for f in fields),
+                tuple(spans(fields)),
+            )
+            if len(self._layouts) < self._LAYOUTS:
+                self._layouts[names] = layout
+        return layout
+
+
+@dataclass(frozen=True)
+class _Layout:
+    names: tuple[str, ...]  # map order
+    raw: tuple[Callable[[Value], Value], ...]
+    writers: tuple[Callable[[bytearray, Value], None], ...]
+    spans: tuple[tuple[int, int], ...]
+
+
+def _raw_function(f: Field) -> Callable[[Value], Value]:
+    """:func:`to_raw` for ``f``, with a float fast path for integer fields."""
+    if f.type not in INTEGER_TYPES:
+        return lambda value: to_raw(f, value)
+    lo, hi, _ = INTEGER_TYPES[f.type]
+    scale = f.scale
+
+    def raw(value: Value) -> Value:
+        kind = type(value)
+        if kind is int and scale == 1.0:
+            if lo <= value <= hi:  # type: ignore[operator]
+                return value
+        elif isinstance(value, float) or (kind is int and abs(value) <= _EXACT_INT):  # type: ignore[arg-type]
+            n = _round_clear(value / scale)  # type: ignore[operator]
+            if n is not None and lo <= n <= hi:
+                return n
+        return to_raw(f, value)  # the exact decision, or the error that names the field
+
+    return raw
+
+
+def _writer(f: Field) -> Callable[[bytearray, Value], None]:
+    """:func:`_put_raw` for ``f``, packing straight into the image where it can."""
+    if f.type in _STRUCT and not (f.word_order == "little" and f.size == 4):
+        pack_into = struct.Struct(_STRUCT[f.type]).pack_into
+        offset = f.byte_offset
+        return lambda image, raw: pack_into(image, offset, raw)
+    return lambda image, raw: _put_raw(image, f, raw)
+
+
+def _position(f: Field) -> tuple[int, int]:
+    return f.byte_offset, f.bit or 0
 
 
 def decode_fields(

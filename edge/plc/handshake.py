@@ -48,12 +48,12 @@ from dataclasses import dataclass, field
 
 from edge.errors import PlcStateError
 from edge.plc.block import ResultBlock, fault_block
-from edge.plc.codec import to_raw
+from edge.plc.codec import Encoded, Encoder
 from edge.plc.codes import InterfaceCode, RequestError, StateCode, VerdictCode
 from edge.plc.regmap import RegisterMap
 
 Value = bool | int | float | str
-Writes = tuple[dict[str, Value], ...]
+Writes = tuple[Mapping[str, Value], ...]
 
 COUNTER_WRAP = 1 << 16
 
@@ -160,15 +160,20 @@ class Timeouts:
 @dataclass
 class _Pending:
     events: list[PlcEvent] = field(default_factory=list)
-    writes: list[dict[str, Value]] = field(default_factory=list)
+    writes: list[Mapping[str, Value]] = field(default_factory=list)
     status: dict[str, Value] = field(default_factory=dict)
 
     def step(self, regmap: RegisterMap) -> Step:
         groups = [*self.writes, self.status] if self.status else self.writes
-        mapped = tuple(
-            g for g in ({k: v for k, v in w.items() if k in regmap} for w in groups) if g
-        )
+        mapped = tuple(g for g in (_mapped(w, regmap) for w in groups) if g)
         return Step(tuple(self.events), mapped)
+
+
+def _mapped(values: Mapping[str, Value], regmap: RegisterMap) -> Mapping[str, Value]:
+    """The values of fields the map has (an encoded group has only those already)."""
+    if isinstance(values, Encoded):
+        return values
+    return {k: v for k, v in values.items() if k in regmap}
 
 
 class Handshake:
@@ -176,6 +181,7 @@ class Handshake:
 
     def __init__(self, regmap: RegisterMap, timeouts: Timeouts | None = None) -> None:
         self.regmap = regmap
+        self.encoder = Encoder(regmap)
         self.timeouts = timeouts or Timeouts()
         self.state = StateCode.STARTING
         self.fault_code = 0
@@ -380,12 +386,13 @@ class Handshake:
             raise PlcStateError(f"cannot answer job {job_id}: {waiting} waiting for an answer")
 
     def _answer(self, p: _Pending, job: int, block: ResultBlock, now: float) -> None:
-        values: dict[str, Value] = dict(block.values(self.regmap))
+        values = block.values(self.regmap)  # a new dict, of the map's fields only
         busy = self.busy_job == job
-        values["cycle_time_ms"] = max(0.0, (now - self._busy_since) * 1000.0) if busy else 0
-        for name, value in values.items():  # refuse before any state changes
-            if name in self.regmap:
-                to_raw(self.regmap[name], value)
+        if "cycle_time_ms" in self.regmap:
+            values["cycle_time_ms"] = max(0.0, (now - self._busy_since) * 1000.0) if busy else 0
+        # Encoded here, once, so that a value beyond its field refuses before any state
+        # changes; the link writes these raws as they are.
+        body = self.encoder.check(values)
         if busy:
             self.busy_job = None
             if self.state is StateCode.BUSY:
@@ -398,7 +405,7 @@ class Handshake:
         self._answered_at = now if self._trigger else None
         p.writes += [
             {"result_job_id": 0},
-            values,
+            body,
             {"result_job_id": job, "result_seq": self.result_seq, "state": int(self.state)},
         ]
 

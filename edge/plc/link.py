@@ -32,7 +32,7 @@ from typing import Protocol, runtime_checkable
 
 from edge.errors import ConfigError, EdgeError, FaultCode, PlcValueError
 from edge.plc.block import result_block
-from edge.plc.codec import decode_fields, encode_into, encode_values, spans
+from edge.plc.codec import Encoded, decode_fields, encode_into, spans
 from edge.plc.codes import InterfaceCode, StateCode, fault_code
 from edge.plc.config import PlcConfig
 from edge.plc.handshake import (
@@ -252,9 +252,11 @@ class RegisterLink:
 
     def _apply(self, step: Step, write: bool = True) -> None:
         groups: list[SpanGroup] = []
+        image = self._image
         for values in step.writes:
-            fields = encode_values(self.regmap, values, self._image)
-            groups.append([(a, bytes(self._image[a:b])) for a, b in spans(fields)])
+            encoded = values if isinstance(values, Encoded) else self._hs.encoder.check(values)
+            encoded.put(image)
+            groups.append([(a, bytes(image[a:b])) for a, b in encoded.spans])
         if write and groups and self._started:
             self._write(groups)
 

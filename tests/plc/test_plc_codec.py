@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
+from decimal import Decimal
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -12,10 +15,12 @@ from pymodbus.client.mixin import ModbusClientMixin
 
 from edge.errors import PlcValueError
 from edge.plc.codec import (
+    Encoder,
     bytes_to_registers,
     decode,
     encode_into,
     encode_values,
+    from_raw,
     registers_to_bytes,
     round_half_away,
     spans,
@@ -175,3 +180,82 @@ def test_encode_values_checks_all_before_writing(modbus_map: RegisterMap) -> Non
     assert [f.name for f in written] == ["result_job_id", "result_seq"]
     assert spans(written) == [(40, 44)]
     assert struct.unpack(">HH", image[40:44]) == (3, 7)
+
+
+# ----------------------------------------------------------------- the encoder's fast paths
+
+# One field of each kind the codec knows, side by side in one map.
+ENCODER_FIELDS = (
+    *(
+        field(t, s, w, 0)
+        for t in sorted(INTEGER_TYPES)
+        for s in (1.0, 0.1, 0.01, 0.5, 0.3, 10.0)
+        for w in ("big", "little")
+    ),
+    field("float32", 0.1, "little", 0),
+    field("float32", 1.0, "big", 0),
+    field("string", length=6, offset=0),
+    field("bool", offset=0),  # Modbus: a whole register
+    field("bool", offset=0, bit=3),  # S7: one bit of a byte
+)
+ENCODER_MAP = RegisterMap(
+    "modbus",
+    tuple(
+        dataclasses.replace(f, name=f"f{i}", byte_offset=8 * i)
+        for i, f in enumerate(ENCODER_FIELDS)
+    ),
+    slot_count=0,
+)
+VALUES = (
+    st.floats()  # NaN and infinities too
+    | st.floats(-1e6, 1e6).map(lambda v: float(repr(round(v, 2) + 0.005)))  # printed halves
+    | st.integers(-(2**70), 2**70)
+    | st.integers(-70000, 70000)
+    | st.floats(-1e6, 1e6).map(np.float64)
+    | st.booleans()
+    | st.text(st.characters(max_codepoint=300), max_size=8)
+)
+
+
+@given(st.dictionaries(st.sampled_from([f.name for f in ENCODER_MAP.fields]), VALUES, max_size=8))
+def test_encoder_writes_what_encode_values_writes_or_refuses_alike(
+    values: dict[str, object],
+) -> None:
+    slow, fast = bytearray(b"\xa5" * ENCODER_MAP.size), bytearray(b"\xa5" * ENCODER_MAP.size)
+    slow_error = fast_error = None
+    try:
+        written = encode_values(ENCODER_MAP, values, slow)  # type: ignore[arg-type]
+    except PlcValueError as err:
+        slow_error = str(err)
+    try:
+        encoded = Encoder(ENCODER_MAP).check(values)  # type: ignore[arg-type]
+        encoded.put(fast)
+    except PlcValueError as err:
+        fast_error = str(err)
+    assert fast_error == slow_error
+    assert fast == slow
+    if slow_error is None:
+        assert encoded == values and encoded.spans == tuple(spans(written))
+
+
+@given(
+    st.integers(-(2**32), 2**32),
+    st.sampled_from((0.1, 0.01, 0.001, 0.5, 0.25, 0.125, 0.2, 0.05, 0.3, 1e-6, 2.0, 10.0)),
+)
+def test_decoded_scaled_integers_are_the_decimal_product(raw: int, scale: float) -> None:
+    assert from_raw(field("int32", scale), raw) == float(Decimal(raw) * Decimal(repr(scale)))
+
+
+@pytest.mark.parametrize(
+    ("f", "value", "message"),
+    [
+        (field("int16", 0.1), 3276.8, r"f: 3276.8 mm is raw 32768, outside the int16 range"),
+        (field("int32", 0.1), math.nan, r"cannot be sent"),
+        (field("uint16"), True, r"needs a number"),
+        (field("uint16", 0.1), -0.06, r"f: -0.06 mm is raw -1, outside the uint16 range"),
+    ],
+)
+def test_the_encoder_refuses_naming_the_field(f: Field, value: object, message: str) -> None:
+    regmap = RegisterMap("modbus", (f,), slot_count=0)
+    with pytest.raises(PlcValueError, match=message):
+        Encoder(regmap).check({"f": value})  # type: ignore[dict-item]
