@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from collections.abc import Mapping
@@ -82,18 +83,25 @@ class ResultBlock:
             "parcel_count": len(self.slots),
             "pallet_id": self.pallet_id,
         }
-        for i in range(regmap.slot_count):
-            s = self.slots[i] if i < len(self.slots) else None
-            out[f"parcels[{i}].index"] = s.index if s else 0
-            out[f"parcels[{i}].status"] = int(s.status) if s else int(SlotStatus.EMPTY)
-            for axis in ("x", "y", "z"):
-                out[f"parcels[{i}].{axis}"] = getattr(s, axis) if s else 0
-            yaw = f"parcels[{i}].yaw"
-            if s and yaw in regmap:
-                out[yaw] = register_yaw(regmap[yaw], s.yaw)
+        for i, (index, status, x, y, z, yaw) in enumerate(_slot_names(regmap.slot_count)):
+            if i < len(self.slots):
+                s = self.slots[i]
+                out[index], out[status] = s.index, int(s.status)
+                out[x], out[y], out[z] = s.x, s.y, s.z
+                out[yaw] = register_yaw(regmap[yaw], s.yaw) if yaw in regmap else 0
             else:
-                out[yaw] = 0
+                out[index], out[status] = 0, int(SlotStatus.EMPTY)
+                out[x] = out[y] = out[z] = out[yaw] = 0
         return {k: v for k, v in out.items() if k in regmap}
+
+
+@functools.lru_cache(maxsize=8)
+def _slot_names(count: int) -> tuple[tuple[str, str, str, str, str, str], ...]:
+    """Each slot's field names (index, status, x, y, z, yaw): built once, not per result."""
+    return tuple(
+        tuple(f"parcels[{i}].{n}" for n in ("index", "status", "x", "y", "z", "yaw"))  # type: ignore[misc]
+        for i in range(count)
+    )
 
 
 def fault_block(code: int) -> ResultBlock:
@@ -131,6 +139,8 @@ def register_yaw(f: Field, deg: float) -> float:
         raw = struct.unpack(">f", struct.pack(">f", raw))[0]
     held = from_raw(f, raw)
     assert isinstance(held, int | float)
+    if -90.0 < held <= 90.0:  # the wrap would give it back as it is
+        return float(held)
     return float(_wrap(_exact(float(held))))
 
 

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import struct
+from decimal import ROUND_CEILING, ROUND_HALF_UP, Decimal
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from plc_helpers import detection
 
 from edge.errors import PlcValueError
@@ -79,6 +82,17 @@ def test_yaw_registers_are_rounded_to_their_resolution_then_wrapped(
     f = modbus_map["parcels[0].yaw"]
     assert struct.unpack(">i", image[f.byte_offset : f.end])[0] == raw
     assert block.slots[0].yaw == pytest.approx(yaw + cal_yaw)  # as computed: the register wraps
+
+
+@given(st.floats(-1000.0, 1000.0) | st.integers(-99999, 99999).map(lambda k: k / 1000 + 0.005))
+def test_yaw_registers_hold_the_decimal_answer(modbus_map: RegisterMap, deg: float) -> None:
+    """The register's yaw, also where no wrap is needed, is the one decimal arithmetic gives:
+    rounded half away at 0.01 deg, then wrapped into (-90, 90]."""
+    f = modbus_map["parcels[0].yaw"]
+    steps = (Decimal(repr(deg)) / Decimal("0.01")).to_integral_value(rounding=ROUND_HALF_UP)
+    held = steps * Decimal("0.01")
+    turns = ((held - 90) / 180).to_integral_value(rounding=ROUND_CEILING)
+    assert register_yaw(f, deg) == float(held - 180 * turns)
 
 
 def test_a_float32_yaw_is_wrapped_after_float32_rounding(s7_map: RegisterMap) -> None:
