@@ -83,16 +83,17 @@ class ResultBlock:
             "parcel_count": len(self.slots),
             "pallet_id": self.pallet_id,
         }
+        names = regmap.names
         for i, (index, status, x, y, z, yaw) in enumerate(_slot_names(regmap.slot_count)):
             if i < len(self.slots):
                 s = self.slots[i]
                 out[index], out[status] = s.index, int(s.status)
                 out[x], out[y], out[z] = s.x, s.y, s.z
-                out[yaw] = register_yaw(regmap[yaw], s.yaw) if yaw in regmap else 0
+                out[yaw] = register_yaw(regmap[yaw], s.yaw) if yaw in names else 0
             else:
                 out[index], out[status] = 0, int(SlotStatus.EMPTY)
                 out[x] = out[y] = out[z] = out[yaw] = 0
-        return {k: v for k, v in out.items() if k in regmap}
+        return {k: v for k, v in out.items() if k in names}
 
 
 @functools.lru_cache(maxsize=8)

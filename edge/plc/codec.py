@@ -197,17 +197,11 @@ class Encoded(Mapping[str, Value]):
     (:meth:`put`) checks and rounds nothing again.
     """
 
-    def __init__(
-        self,
-        values: Mapping[str, Value],
-        writers: tuple[Callable[[bytearray, Value], None], ...],
-        raws: list[Value],
-        byte_spans: tuple[tuple[int, int], ...],
-    ) -> None:
+    def __init__(self, values: Mapping[str, Value], layout: _Layout, raws: list[Value]) -> None:
         self._values = values
-        self._writers = writers
+        self._layout = layout
         self._raws = raws
-        self.spans = byte_spans  # (start, end) of the bytes the fields cover, map order
+        self.spans = layout.spans  # (start, end) of the bytes the fields cover, map order
 
     def __getitem__(self, name: str) -> Value:
         return self._values[name]
@@ -223,18 +217,20 @@ class Encoded(Mapping[str, Value]):
 
     def put(self, image: bytearray) -> None:
         """Write the raws into ``image`` (nothing else changes)."""
-        for write, raw in zip(self._writers, self._raws, strict=True):
-            write(image, raw)
+        raws = self._raws
+        for write, first, end in self._layout.runs:
+            write(image, raws[first:end])
 
 
 class Encoder:
-    """One map's fields ready to encode: a raw function and a writer per field, built once.
+    """One map's fields ready to encode: a raw function per field, built once.
 
     :meth:`check` gives what :func:`encode_values` would write, with the same
     rounding and the same errors, at a fraction of the cost (a result block
     has over a hundred fields): an integer field's raw is computed in float
     arithmetic when that is exact (:func:`_round_clear`) and by :func:`to_raw`
-    otherwise, which also says what is wrong with a value.
+    otherwise, which also says what is wrong with a value. Adjacent numeric
+    fields are written by one ``struct`` pack.
     """
 
     _LAYOUTS = 64  # distinct field sets remembered (a handshake writes a handful)
@@ -242,7 +238,6 @@ class Encoder:
     def __init__(self, regmap: RegisterMap) -> None:
         self.regmap = regmap
         self._raw = {f.name: _raw_function(f) for f in regmap.fields}
-        self._writer = {f.name: _writer(f) for f in regmap.fields}
         self._layouts: dict[tuple[str, ...], _Layout] = {}
 
     def check(self, values: Mapping[str, Value]) -> Encoded:
@@ -252,7 +247,7 @@ class Encoder:
         """
         layout = self._layout(tuple(values))
         raws = [raw(values[name]) for name, raw in zip(layout.names, layout.raw, strict=True)]
-        return Encoded(values, layout.writers, raws, layout.spans)
+        return Encoded(values, layout, raws)
 
     def _layout(self, names: tuple[str, ...]) -> _Layout:
         layout = self._layouts.get(names)
@@ -261,7 +256,7 @@ class Encoder:
             layout = _Layout(
                 tuple(f.name for f in fields),
                 tuple(self._raw[f.name] for f in fields),
-                tuple(self._writer[f.name] for f in fields),
+                _runs(fields),
                 tuple(spans(fields)),
             )
             if len(self._layouts) < self._LAYOUTS:
@@ -269,11 +264,14 @@ class Encoder:
         return layout
 
 
+_Writer = Callable[[bytearray, Sequence[Value]], None]
+
+
 @dataclass(frozen=True)
 class _Layout:
     names: tuple[str, ...]  # map order
     raw: tuple[Callable[[Value], Value], ...]
-    writers: tuple[Callable[[bytearray, Value], None], ...]
+    runs: tuple[tuple[_Writer, int, int], ...]  # (writer, first raw, end raw)
     spans: tuple[tuple[int, int], ...]
 
 
@@ -290,6 +288,8 @@ def _raw_function(f: Field) -> Callable[[Value], Value]:
             if lo <= value <= hi:  # type: ignore[operator]
                 return value
         elif isinstance(value, float) or (kind is int and abs(value) <= _EXACT_INT):  # type: ignore[arg-type]
+            if not value:  # 0 at any scale (an empty slot's pose)
+                return 0
             n = _round_clear(value / scale)  # type: ignore[operator]
             if n is not None and lo <= n <= hi:
                 return n
@@ -298,13 +298,38 @@ def _raw_function(f: Field) -> Callable[[Value], Value]:
     return raw
 
 
-def _writer(f: Field) -> Callable[[bytearray, Value], None]:
-    """:func:`_put_raw` for ``f``, packing straight into the image where it can."""
-    if f.type in _STRUCT and not (f.word_order == "little" and f.size == 4):
-        pack_into = struct.Struct(_STRUCT[f.type]).pack_into
-        offset = f.byte_offset
-        return lambda image, raw: pack_into(image, offset, raw)
-    return lambda image, raw: _put_raw(image, f, raw)
+def _runs(fields: Sequence[Field]) -> tuple[tuple[_Writer, int, int], ...]:
+    """Writers for ``fields`` (sorted): one ``struct`` pack for each run of adjacent numbers
+    in big word order, :func:`_put_raw` for each other field."""
+    runs: list[tuple[_Writer, int, int]] = []
+    i = 0
+    while i < len(fields):
+        end = i + 1
+        if _packs(fields[i]):
+            while (
+                end < len(fields)
+                and _packs(fields[end])
+                and fields[end].byte_offset == fields[end - 1].end
+            ):
+                end += 1
+            packer = struct.Struct(">" + "".join(_STRUCT[f.type][1] for f in fields[i:end]))
+            runs.append((_packing(packer, fields[i].byte_offset), i, end))
+        else:
+            runs.append((_putting(fields[i]), i, end))
+        i = end
+    return tuple(runs)
+
+
+def _packs(f: Field) -> bool:
+    return f.type in _STRUCT and not (f.word_order == "little" and f.size == 4)
+
+
+def _packing(packer: struct.Struct, offset: int) -> _Writer:
+    return lambda image, raws: packer.pack_into(image, offset, *raws)
+
+
+def _putting(f: Field) -> _Writer:
+    return lambda image, raws: _put_raw(image, f, raws[0])
 
 
 def _position(f: Field) -> tuple[int, int]:

@@ -7,7 +7,7 @@ Code refers to fields by name only.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, KeysView
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -141,6 +141,11 @@ class RegisterMap:
 
     def __contains__(self, name: object) -> bool:
         return name in self._by_name  # type: ignore[attr-defined]
+
+    @property
+    def names(self) -> KeysView[str]:
+        """Every field's name, as a set-like view (``in`` on it costs no Python call)."""
+        return self._by_name.keys()  # type: ignore[attr-defined,no-any-return]
 
     def __iter__(self) -> Iterator[Field]:
         return iter(self.fields)

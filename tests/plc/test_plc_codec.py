@@ -184,40 +184,71 @@ def test_encode_values_checks_all_before_writing(modbus_map: RegisterMap) -> Non
 
 # ----------------------------------------------------------------- the encoder's fast paths
 
-# One field of each kind the codec knows, side by side in one map.
+# One field of each kind the codec knows, back to back in one map (adjacent numbers are
+# packed together), a string and both bools among them.
+NUMBERS = tuple(
+    field(t, s, w, 0)
+    for t in sorted(INTEGER_TYPES)
+    for s in (1.0, 0.1, 0.01, 0.5, 0.3, 10.0)
+    for w in ("big", "little")
+)
 ENCODER_FIELDS = (
-    *(
-        field(t, s, w, 0)
-        for t in sorted(INTEGER_TYPES)
-        for s in (1.0, 0.1, 0.01, 0.5, 0.3, 10.0)
-        for w in ("big", "little")
-    ),
+    *NUMBERS[:20],
+    field("string", length=6, offset=0),
+    *NUMBERS[20:30],
+    field("bool", offset=0, bit=3),  # S7: one bit of a byte
+    *NUMBERS[30:],
     field("float32", 0.1, "little", 0),
     field("float32", 1.0, "big", 0),
-    field("string", length=6, offset=0),
     field("bool", offset=0),  # Modbus: a whole register
-    field("bool", offset=0, bit=3),  # S7: one bit of a byte
+    field("uint16", 0.1),
 )
+OFFSETS = [sum(f.size for f in ENCODER_FIELDS[:i]) for i in range(len(ENCODER_FIELDS))]
 ENCODER_MAP = RegisterMap(
     "modbus",
     tuple(
-        dataclasses.replace(f, name=f"f{i}", byte_offset=8 * i)
-        for i, f in enumerate(ENCODER_FIELDS)
+        dataclasses.replace(f, name=f"f{i}", byte_offset=offset)
+        for i, (f, offset) in enumerate(zip(ENCODER_FIELDS, OFFSETS, strict=True))
     ),
     slot_count=0,
 )
+ENCODER_NAMES = [f.name for f in ENCODER_MAP.fields]
 VALUES = (
     st.floats()  # NaN and infinities too
     | st.floats(-1e6, 1e6).map(lambda v: float(repr(round(v, 2) + 0.005)))  # printed halves
     | st.integers(-(2**70), 2**70)
     | st.integers(-70000, 70000)
     | st.floats(-1e6, 1e6).map(np.float64)
+    | st.just(0)
     | st.booleans()
     | st.text(st.characters(max_codepoint=300), max_size=8)
 )
 
 
-@given(st.dictionaries(st.sampled_from([f.name for f in ENCODER_MAP.fields]), VALUES, max_size=8))
+@st.composite
+def field_values(draw: st.DrawFn) -> dict[str, object]:
+    """Values for a run of neighbouring fields (often), plus a few anywhere in the map."""
+    first = draw(st.integers(0, len(ENCODER_NAMES) - 1))
+    names = ENCODER_NAMES[first : first + draw(st.integers(0, 12))]
+    names += draw(st.lists(st.sampled_from(ENCODER_NAMES), max_size=4))
+    return {
+        n: draw(
+            fitting(ENCODER_MAP[n]) | VALUES if draw(st.booleans()) else fitting(ENCODER_MAP[n])
+        )
+        for n in names
+    }
+
+
+def fitting(f: Field) -> st.SearchStrategy[object]:
+    """Values ``f`` takes (so that runs of fields get written, not refused)."""
+    if f.type == "bool":
+        return st.booleans()
+    if f.type == "string":
+        return st.text("AZ09-", max_size=f.length)
+    return st.integers(0, 200) | st.floats(0, 200)
+
+
+@given(field_values())
 def test_encoder_writes_what_encode_values_writes_or_refuses_alike(
     values: dict[str, object],
 ) -> None:
@@ -233,7 +264,7 @@ def test_encoder_writes_what_encode_values_writes_or_refuses_alike(
     except PlcValueError as err:
         fast_error = str(err)
     assert fast_error == slow_error
-    assert fast == slow
+    assert fast == slow  # also every byte no field of values covers: untouched
     if slow_error is None:
         assert encoded == values and encoded.spans == tuple(spans(written))
 

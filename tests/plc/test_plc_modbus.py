@@ -20,13 +20,13 @@ from pymodbus.client.mixin import ModbusClientMixin
 
 from edge.errors import FaultCode, PlcInitError
 from edge.peers.robot import ModbusRobot, RobotError
+from edge.plc.codec import registers_to_bytes
 from edge.plc.codes import RequestError, SlotStatus, StateCode, VerdictCode
 from edge.plc.config import PlcConfig
 from edge.plc.doc import map_markdown
 from edge.plc.handshake import PickedReport, PlcBack, PlcLost, TriggerRequest
 from edge.plc.link import PlcLink
 from edge.plc.modbus import ModbusServerLink
-from edge.plc.codec import registers_to_bytes
 from edge.plc.regmap import RegisterMap, read_windows
 from edge.result import Detection, ParcelResult, Verdict
 
