@@ -16,8 +16,20 @@ servers alternate, ``--rounds`` times), and from one profiled round (cProfile
 on that thread; counts do not depend on the load): Python calls, event-loop
 turns and socket calls per poll, and the calls by package.
 
+Then what publishing a result costs the cell's thread (``--jobs``, 0 skips it):
+a robot in another process triggers jobs and polls ``result_job_id`` every
+``--poll-ms`` over Modbus TCP (:class:`~edge.peers.robot.ModbusRobot`); the
+cell's loop answers each with a 12-parcel detection. Printed: the wall and CPU
+time of :meth:`~edge.plc.link.RegisterLink.publish` and of each
+:meth:`~edge.plc.link.RegisterLink.poll` (the read of the request registers
+and the handshake), median and p95, beside the baseline: the same registers
+written (and the request registers read) in a bare pymodbus server from a
+thread outside its loop the way pymodbus offers, ``server.async_setValues``
+through ``run_coroutine_threadsafe``, encoding not included.
+
     python bench/plc_poll.py
     python bench/plc_poll.py --seconds 10 --rounds 5 --poll-ms 0
+    python bench/plc_poll.py --rounds 0 --jobs 500
 """
 
 from __future__ import annotations
@@ -41,9 +53,13 @@ from pymodbus.client import ModbusTcpClient
 from pymodbus.server import ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
+from edge.plc.block import result_block
+from edge.plc.codec import bytes_to_registers, encode_values, spans
 from edge.plc.config import PlcConfig
+from edge.plc.handshake import Handshake, Request, TriggerRequest
 from edge.plc.modbus import ModbusServerLink
 from edge.plc.regmap import RegisterMap, load_map
+from edge.result import Detection, ParcelResult, Verdict
 
 ROOT = Path(__file__).resolve().parents[1]
 MODBUS_MAP = ROOT / "plc_maps" / "modbus.yaml"
@@ -57,6 +73,7 @@ class Server:
     loop: asyncio.AbstractEventLoop
     port: int
     close: Callable[[], None]
+    modbus: ModbusTcpServer | None = None  # the bare pymodbus server
 
     def run(self, coro: Coroutine[Any, Any, Any]) -> Any:
         return asyncio.run_coroutine_threadsafe(coro, self.loop).result(10)
@@ -89,7 +106,7 @@ def pymodbus_server(regmap: RegisterMap) -> Server:
         loop.call_soon_threadsafe(loop.stop)
         thread.join(10)
 
-    return Server(loop, port, close)
+    return Server(loop, port, close, server)
 
 
 SERVERS = {"edge": edge_server, "pymodbus": pymodbus_server}
@@ -179,6 +196,160 @@ def counts(server: Server, regmap: RegisterMap, seconds: float, poll_s: float) -
     return Counts(calls / polls, turns / polls, sockets, packages)
 
 
+# ----------------------------------------------------------------- publishing a result
+
+PARCELS = 12
+
+
+def detection(job: int) -> Detection:
+    """A 12-parcel OK result in two layers, poses not on any round number."""
+    parcels = tuple(
+        ParcelResult(
+            f"P{i}", True, True, 137.3 * (i % 4) + 0.01 * job, 211.7 * (i // 4) - 3.3,
+            900.0 - 180.4 * (i // 8), 7.31 * i - 40.0 + 0.003 * job,
+        )
+        for i in range(PARCELS)
+    )  # fmt: skip
+    return Detection(f"EPAL-{job:06d}", Verdict.OK, (), parcels)
+
+
+def robot(port: int, jobs: int, poll_s: float) -> None:
+    """The robot (run in its own process): trigger ``jobs`` jobs, polling for each result."""
+    from edge.peers.robot import ModbusRobot
+
+    plc = ModbusRobot(load_map(MODBUS_MAP), "127.0.0.1", port, poll_s=poll_s).connect()
+    plc.wait_for(["state"], lambda v: int(v["state"]) == 1, 30.0, "ready")
+    for job in range(1, jobs + 1):
+        plc.request(job, timeout=10.0)
+        time.sleep(0.02)  # the robot picks; the next trigger comes later
+    plc.close()
+
+
+@dataclass
+class Timed:
+    """Wall and CPU times of one operation, ms."""
+
+    wall: list[float]
+    cpu: list[float]
+
+    def add(self, wall_s: float, cpu_s: float) -> None:
+        self.wall.append(1e3 * wall_s)
+        self.cpu.append(1e3 * cpu_s)
+
+
+def timed() -> Timed:
+    return Timed([], [])
+
+
+def edge_publish(regmap: RegisterMap, jobs: int, poll_s: float) -> dict[str, Timed]:
+    link = ModbusServerLink(regmap, PlcConfig(bind_host="127.0.0.1", port=0, peer_timeout_s=60))
+    link.start()
+    link.ready()
+    out = {"publish": timed(), "poll": timed()}
+    command = [sys.executable, __file__, "--robot", str(link.port), str(jobs), str(poll_s)]
+    plc = subprocess.Popen(command)
+    try:
+        while plc.poll() is None:
+            w, c = time.perf_counter(), time.thread_time()
+            events = link.poll()
+            out["poll"].add(time.perf_counter() - w, time.thread_time() - c)
+            for event in events:
+                if isinstance(event, TriggerRequest):
+                    answer = detection(event.job_id)
+                    w, c = time.perf_counter(), time.thread_time()
+                    link.publish(event.job_id, answer)
+                    out["publish"].add(time.perf_counter() - w, time.thread_time() - c)
+            link.progress()
+            link.wait(0.002)
+    finally:
+        plc.wait(60)
+        link.close()
+    if plc.returncode:
+        raise SystemExit(f"the robot failed (exit {plc.returncode})")
+    return out
+
+
+def answer_registers(regmap: RegisterMap) -> list[list[tuple[int, list[int]]]]:
+    """The groups of one answer as (register address, registers): what a publish writes."""
+    hs = Handshake(regmap)
+    hs.ready()
+    hs.update(Request(trigger=True, job_id=1), 0.0)
+    block = result_block(detection(1), PlcConfig().calibration, regmap.slot_count)
+    image = bytearray(regmap.size)
+    groups = []
+    for values in hs.publish(1, block, 0.01).writes:
+        written = encode_values(regmap, values, image)
+        groups.append([(a // 2, bytes_to_registers(image[a:b])) for a, b in spans(written)])
+    return groups
+
+
+def pymodbus_publish(regmap: RegisterMap, jobs: int, poll_s: float) -> dict[str, Timed]:
+    server = pymodbus_server(regmap)
+    modbus = server.modbus
+    assert modbus is not None
+    unit = regmap.unit_id
+    groups = answer_registers(regmap)
+    request = [(f.address, f.registers) for f in regmap.owned_by_plc()]
+
+    async def write() -> None:
+        for group in groups:
+            for address, registers in group:
+                await modbus.async_setValues(unit, 16, address, registers)
+
+    async def read() -> None:
+        for address, count in request:
+            await modbus.async_getValues(unit, 3, address, count)
+
+    out = {"publish": timed(), "poll": timed()}
+    seconds = jobs * 0.03  # about as long as the robot's jobs take
+    client = subprocess.Popen(
+        [sys.executable, __file__, "--client", str(server.port),
+         str(regmap[POLLED].address), str(unit), str(seconds), str(poll_s)],
+        stdout=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        time.sleep(0.5)  # the client is polling
+        for _ in range(jobs):
+            for name, op in (("poll", read), ("publish", write)):
+                w, c = time.perf_counter(), time.thread_time()
+                server.run(op())
+                out[name].add(time.perf_counter() - w, time.thread_time() - c)
+            time.sleep(0.02)
+    finally:
+        client.wait(seconds + 60)
+        server.close()
+    return out
+
+
+def report_publish(args: argparse.Namespace, regmap: RegisterMap) -> None:
+    poll_s = args.poll_ms / 1000
+    runs = {"edge": edge_publish(regmap, args.jobs, poll_s),
+            "pymodbus": pymodbus_publish(regmap, args.jobs, poll_s)}  # fmt: skip
+    names = list(runs)
+    print(f"\n# Publishing a {PARCELS}-parcel result while a robot polls every {args.poll_ms:g} ms")
+    print(
+        "edge: ModbusServerLink.publish and .poll on the cell's thread; pymodbus: the same "
+        "registers written, and the request registers read, through run_coroutine_threadsafe "
+        "on a bare server (no encoding, no handshake)\n"
+    )
+    print("| ms (load-dependent) | " + " | ".join(names) + " |")
+    print("|---|" + "---:|" * len(names))
+    for op, label in (
+        ("publish", "publish / the answer's writes"),
+        ("poll", "poll / the request read"),
+    ):
+        for kind in ("wall", "cpu"):
+            cells = []
+            for n in names:
+                v = sorted(getattr(runs[n][op], kind))
+                cells.append(f"{statistics.median(v):.3f} (p95 {v[int(0.95 * (len(v) - 1))]:.3f})")
+            print(f"| {label}, {kind} median | " + " | ".join(cells) + " |")
+    print(
+        f"\n{len(runs['edge']['publish'].wall)} answers and {len(runs['edge']['poll'].wall)} polls "
+        f"(edge); {args.jobs} of each (pymodbus)."
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -186,19 +357,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=5.0, help="polling time per round")
     ap.add_argument("--poll-ms", type=float, default=1.0, help="the client's pause between polls")
     ap.add_argument("--rounds", type=int, default=3, help="timed rounds per server")
+    ap.add_argument("--jobs", type=int, default=200, help="published results (0: none)")
     ap.add_argument("--client", nargs=5, metavar="ARG", help=argparse.SUPPRESS)
+    ap.add_argument("--robot", nargs=3, metavar="ARG", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.client:
         port, address, unit, seconds, poll_s = args.client
         print(poll(int(port), int(address), int(unit), float(seconds), float(poll_s)))
         return 0
+    if args.robot:
+        robot(int(args.robot[0]), int(args.robot[1]), float(args.robot[2]))
+        return 0
     regmap = load_map(MODBUS_MAP)
-    poll_s = args.poll_ms / 1000
     one, five, _ = os.getloadavg()
-    print("# CPU per answered Modbus poll")
     given = argv if argv is not None else sys.argv[1:]
     print(f"command: python bench/plc_poll.py {' '.join(given)}")
-    print(f"load average {one:.2f} (1 min), {five:.2f} (5 min) on {os.cpu_count()} cores\n")
+    print(f"load average {one:.2f} (1 min), {five:.2f} (5 min) on {os.cpu_count()} cores")
+    if args.rounds > 0:
+        report_polls(args, regmap)
+    if args.jobs > 0:
+        report_publish(args, regmap)
+    return 0
+
+
+def report_polls(args: argparse.Namespace, regmap: RegisterMap) -> None:
+    poll_s = args.poll_ms / 1000
+    print("\n# CPU per answered Modbus poll\n")
     cpu: dict[str, list[float]] = {name: [] for name in SERVERS}
     counted: dict[str, Counts] = {}
     for k in range(args.rounds + 1):
@@ -231,7 +415,6 @@ def main(argv: list[str] | None = None) -> int:
         f"\nThe client polls {POLLED} (one register) every {args.poll_ms:g} ms from another "
         f"process, {args.seconds:g} s per round."
     )
-    return 0
 
 
 if __name__ == "__main__":
