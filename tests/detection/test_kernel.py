@@ -752,3 +752,98 @@ def test_compiled_presence_equals_numpy() -> None:
             absent += int((slow.seen & ~slow.present).sum())
             covered += int((slow.covered > 0).sum())
     assert present > 20 and absent > 5 and covered > 5
+
+
+def test_compiled_tops_equal_numpy() -> None:
+    """The heights' bands, the offset vote and the medians of :mod:`.compiled.tops` against
+    levels.py's numpy: load-space scenes, and votes made to tie, to find too few pixels, to
+    have no room, and several levels at fractional distances."""
+    from edge.detection.subpixel import levels as lv  # noqa: PLC0415
+    from edge.detection.subpixel.compiled import tops as ct  # noqa: PLC0415
+
+    assert (ct.MIN_PIXELS, ct.WINDOW_MM, ct.STEP_MM) == (
+        lv.MIN_LEVEL_PIXELS, lv.OFFSET_WINDOW_MM, lv.OFFSET_STEP_MM,
+    )  # fmt: skip
+    rng = np.random.default_rng(14)
+    for n in (1, 2, 3, 4, 7, 10, 501, 1000):  # odd and even, duplicates
+        for values in (rng.normal(0, 3, n), rng.integers(-3, 4, n).astype(float)):
+            assert ct.median(values) == np.median(values)
+    p = DEFAULT_PARAMS
+    cases = []
+    for scene, _ in scenes():
+        scan, _ = scan_frame(scene.frame, p.preprocess, p.refine)
+        assert isinstance(scan, Scan)
+        geom = ModelGeometry.from_model(scene.model)
+        seen = visible_among(geom.covered_by, np.ones(geom.tops.size, dtype=bool))
+        cases.append((scan.height[scan.usable & ~scan.flying], geom.tops, seen, 40.0, 50.0))
+    for _ in range(60):  # levels 0.5 mm apart up to far apart, few or many pixels
+        tops = np.round(rng.uniform(100, 900, rng.integers(1, 12)) * 2) / 2
+        tops = np.r_[tops, tops[: rng.integers(0, 3)]]  # equal heights
+        z = np.concatenate(
+            [rng.normal(h + rng.uniform(-20, 20), 2, rng.integers(0, 60)) for h in tops]
+        )
+        cases.append((z, tops, rng.random(tops.size) < 0.8, rng.uniform(5, 60), rng.uniform(0, 60)))
+    grid_z = np.r_[np.full(20, 400.0), np.full(20, 420.0)]  # offsets -8..8 and 12..22 tie
+    cases += [(grid_z, np.array([400.0]), np.ones(1, bool), 40.0, 30.0)]
+    cases += [(grid_z[:9], np.array([400.0]), np.ones(1, bool), 40.0, 30.0)]  # too few pixels
+    fractional = 0
+    for solid, tops, seen, gap, reach in cases:
+        groups = lv.group_heights(tops[seen], gap)
+        assert ct.bands(tops, seen, gap).tolist() == [list(g) for g in groups]
+        fast = ct.measured(solid, tops, seen, ct.bands(tops, seen, gap), reach)
+        np.testing.assert_array_equal(fast, lv.measured_tops(solid, tops, seen, groups, reach))
+        for lo, hi in groups:
+            heights = np.unique(tops[seen & (tops >= lo) & (tops <= hi)])
+            for room in (reach - 8.0, reach - 7.5, reach - 7.7, -1.0):
+                assert ct.level_offset(solid, heights, room) == lv._level_offset(
+                    solid, heights, room
+                )
+                fractional += room % 1 != 0
+    # The first of the tie, -8, refined by the median (+8): the last would give 20.
+    assert ct.level_offset(grid_z, np.array([400.0]), 22.0) == 0.0
+    assert lv._level_offset(grid_z, np.array([400.0]), 22.0) == 0.0
+    assert fractional > 50
+
+
+def test_compiled_levels_take_over_previous_levels_as_numpy_does() -> None:
+    """The second build_levels of a frame (the faces' own heights, some moved): the same
+    levels taken over from the first, the others measured again as numpy measures them, the
+    nominal pose turned (the load's box)."""
+    rng = np.random.default_rng(15)
+    # Turned, and searched so little that the load's box cuts into the view.
+    place_p = replace(DEFAULT_PARAMS.placement, yaw_deg=4.0, search_mm=0.0)
+    refine = replace(DEFAULT_PARAMS.refine, reach_mm=20.0)
+    taken = measured = cut = 0
+    for scene, _ in scenes():
+        p = replace(DEFAULT_PARAMS, placement=place_p, refine=refine)
+        scan, _ = scan_frame(scene.frame, p.preprocess, p.refine)
+        assert isinstance(scan, Scan)
+        geom = ModelGeometry.from_model(scene.model)
+        nominal = nominal_pose(geom, p.placement.center_mm, p.placement.yaw_deg)
+        kept = rng.random(geom.tops.size) < 0.9
+        seen = visible_among(geom.covered_by, kept)
+        args = (scan, geom, kept, seen, nominal, p)
+        fast, fast_faces = build_levels(*args)
+        with kernel.numpy_path():
+            slow, slow_faces = build_levels(*args)
+        np.testing.assert_array_equal(fast_faces.height, slow_faces.height)
+        heights = slow_faces.height + np.where(rng.random(geom.tops.size) < 0.2, 30.0, 0.0)
+        fast2, fast_faces2 = build_levels(*args, heights, fast)
+        with kernel.numpy_path():
+            slow2, slow_faces2 = build_levels(*args, heights, slow)
+        np.testing.assert_array_equal(fast_faces2.level, slow_faces2.level)
+        np.testing.assert_array_equal(fast_faces2.height, slow_faces2.height)
+        assert [(a.band, a.height) for a in fast2] == [(b.band, b.height) for b in slow2]
+        for a, b in zip(fast2, slow2, strict=True):
+            assert (a in fast) == (b in slow)  # the same levels taken over
+            if a in fast:
+                assert fast[fast.index(a)] is a and slow[slow.index(b)] is b
+                taken += 1
+                continue
+            measured += 1
+            cut += a.region.size < scan.usable.sum()
+            np.testing.assert_array_equal(a.region, b.region)
+            np.testing.assert_array_equal(a.pixels, b.pixels)
+            np.testing.assert_allclose(a.fraction, b.fraction, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(a.holes_area, b.holes_area, rtol=1e-12)
+    assert taken > 3 and measured > 3 and cut == measured

@@ -166,6 +166,9 @@ def build_levels(
     range and the fit's reach). Levels of ``previous`` at the same heights are
     taken over as they are.
     """
+    fast = kernel.compiled()
+    if fast is not None:
+        return _compiled_levels(fast, scan, geom, kept, seen, nominal, params, heights, previous)
     gap = params.refine.above_tolerance_mm
     tops = geom.tops if heights is None else heights
     if heights is None:
@@ -187,12 +190,6 @@ def build_levels(
         if same:
             levels.append(same[0])
             continue
-        fast = kernel.compiled()
-        if fast is not None:
-            levels.append(
-                _compiled_level(fast, scan, plane, usable, lo, hi, params.refine, surfaces, band)
-            )
-            continue
         hit, _ = scan.plane_hits(usable, np.full(usable.size, plane))
         x, y = hit[:, 0], hit[:, 1]  # (column by column: np.all(axis=1) is slow on pairs)
         inside = (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1])
@@ -203,33 +200,49 @@ def build_levels(
     return levels, faces
 
 
-def _compiled_level(
+def _compiled_levels(
     fast: Any,
     scan: Scan,
-    height: float,
-    usable: NDArray[np.intp],
-    lo: FloatArray,
-    hi: FloatArray,
-    params: RefineParams,
-    surfaces: FloatArray,
-    band: tuple[float, float],
-) -> Level:
-    """The level of the ``usable`` pixels whose rays meet it in ``lo``..``hi``, in one call:
-    :func:`make_level` compiled (:mod:`.compiled.levels`)."""
-    f = kernel.floats
+    geom: ModelGeometry,
+    kept: NDArray[np.bool_],
+    seen: NDArray[np.bool_],
+    nominal: LoadPose,
+    params: DetectionParams,
+    heights: FloatArray | None,
+    previous: list[Level] | None,
+) -> tuple[list[Level], Faces]:
+    """:func:`build_levels` in one call (:func:`.compiled.levels.level_set`), the levels cut
+    from its concatenated arrays."""
+    f, b = kernel.floats, kernel.bools
+    previous = previous or []
+    known = np.array([(*lv.band, lv.height) for lv in previous]).reshape(-1, 3)
+    tops, level, bands, planes, reused, at, pitches, pack = fast.level_set(
+        f(geom.tops if heights is None else heights), heights is None, f(geom.tops), b(seen),
+        b(kept), b(scan.flying), float(params.coarse.phi_c_mm), float(geom.deck_height),
+        f(known), f(geom.centers), f(geom.half), f(geom.yaws), f(geom.pallet_center),
+        f(geom.pallet_half), f(geom.pivot), f(nominal.as_array()),
+        float(params.placement.search_mm + params.refine.reach_mm), f(scan.camera),
+        f(scan.rotation), f(scan.pitch), f(scan.direction), b(scan.saturated),
+        *fraction_fields(scan), *fraction_constants(params.refine),
+    )  # fmt: skip
     (
         region, region_hit, region_slope, region_fraction, region_usable, pixels, hit, slope,
-        fraction, e_col, e_row, on_face, area, pitch, holes_hit, holes_area,
-    ) = fast.level_pixels(
-        kernel.ints(usable), float(height), float(band[0]), float(band[1]), f(lo), f(hi),
-        f(scan.camera), f(scan.rotation), f(scan.pitch), f(scan.direction),
-        kernel.bools(scan.saturated), *fraction_fields(scan), f(surfaces),
-        *fraction_constants(params),
-    )  # fmt: skip
-    return Level(
-        height, band, pixels, hit, slope, e_col, e_row, fraction, on_face, area, float(pitch),
-        region, region_hit, region_slope, region_fraction, region_usable, holes_hit, holes_area,
-    )  # fmt: skip
+        fraction, e_col, e_row, on_face, area, holes_hit, holes_area,
+    ) = pack  # fmt: skip
+    levels: list[Level] = []
+    (ra, pa, ha), taken = at.tolist(), reused.tolist()
+    heights_of, pitch_of = planes.tolist(), pitches.tolist()
+    for k, (lo, hi) in enumerate(bands.tolist()):
+        if taken[k] >= 0:
+            levels.append(previous[taken[k]])
+            continue
+        r, s, h = slice(ra[k], ra[k + 1]), slice(pa[k], pa[k + 1]), slice(ha[k], ha[k + 1])
+        levels.append(Level(
+            heights_of[k], (lo, hi), pixels[s], hit[s], slope[s], e_col[s], e_row[s],
+            fraction[s], on_face[s], area[s], pitch_of[k], region[r], region_hit[r],
+            region_slope[r], region_fraction[r], region_usable[r], holes_hit[h], holes_area[h],
+        ))  # fmt: skip
+    return levels, Faces(geom.half, level, geom.tops - geom.bases, tops)
 
 
 def group_heights(tops: FloatArray, gap: float) -> list[tuple[float, float]]:

@@ -1,4 +1,5 @@
-"""A level's pixels and what they measure, in one call (:func:`~..levels.make_level`)."""
+"""A level's pixels and what they measure, in one call (:func:`~..levels.make_level`), and
+all levels of a frame in one call (:func:`level_set`: ``levels.build_levels``)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 
 from edge.detection.subpixel.compiled.coverage import face_fraction
 from edge.detection.subpixel.compiled.rays import footprints, plane_hits
+from edge.detection.subpixel.compiled.tops import bands, measured, median, sorted_unique
 
 
 @numba.njit(cache=True, nogil=True)
@@ -109,3 +111,145 @@ def _holes(saturated, high, low, lo, hi):  # type: ignore[no-untyped-def]
     for p in range(saturated.size):
         amid[p] = saturated[p] and high[p] >= lo and high[p] <= hi and low[p] >= lo and low[p] <= hi
     return np.flatnonzero(amid)
+
+
+@numba.njit(cache=True, nogil=True)
+def level_set(
+    tops, measure, model_tops, seen, kept, flying, reach, deck_height, previous, centers, half,
+    yaws, pallet_center, pallet_half, pivot, pose, grow, camera, rotation, pitch, direction,
+    saturated, z_px, high, low, sigma, usable_px, range_mm, amp_high, amp_low, nb_height, nb_amp,
+    nb_step, dir_z, ray_length, noise_sigmas, face_tol, above_tol, modulation_k, min_contrast,
+):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``build_levels``: the faces' heights (``tops``, measured first if ``measure``) grouped
+    into bands, each face's level, each band's plane and :func:`level_pixels`.
+
+    ``model_tops``: the model's tops (the known surfaces); ``flying``: the scan's;
+    ``reach``: the offset search's (``phi_c``); ``previous`` (q, 3): the previous levels'
+    (lowest, highest, height), a band that matches one is not measured again;
+    ``centers`` to ``pose``: the model and nominal pose (``_load_region``), ``grow`` how
+    far the box grows; from ``camera`` on, :func:`level_pixels`' arguments.
+    Returns the heights, each face's level, the bands (m, 2), their planes, which
+    previous level each takes over (-1: none), ``at`` (3, m + 1): where each band's
+    region, pixels and holes start in the pack, the pitches (m,), and the pack:
+    :func:`level_pixels`' arrays but the pitch, of all bands concatenated.
+    """
+    if measure:
+        tops = measured(z_px[usable_px & ~flying], tops, seen, bands(tops, seen, above_tol), reach)
+    groups = bands(tops, seen, above_tol)
+    box_lo, box_hi = _load_box(centers, half, yaws, pallet_center, pallet_half, pivot, pose, grow)
+    surfaces = _surfaces(model_tops, kept, deck_height)
+    candidates = np.flatnonzero(usable_px)
+    level, planes = _planes(tops, seen, kept, groups, face_tol)
+    m = groups.shape[0]
+    reused, pitches = np.full(m, -1, dtype=np.intp), np.full(m, np.nan)
+    at = np.zeros((3, m + 1), dtype=np.intp)
+    pack = _pack(m * candidates.size, m * saturated.size)
+    for b in range(m):
+        reused[b] = _previous(previous, groups[b, 0], groups[b, 1], planes[b])
+        at[:, b + 1] = at[:, b]
+        if reused[b] >= 0:
+            continue
+        out = level_pixels(
+            candidates, planes[b], groups[b, 0], groups[b, 1], box_lo, box_hi, camera, rotation,
+            pitch, direction, saturated, z_px, high, low, sigma, usable_px, range_mm, amp_high,
+            amp_low, nb_height, nb_amp, nb_step, dir_z, ray_length, surfaces, noise_sigmas,
+            face_tol, above_tol, modulation_k, min_contrast,
+        )  # fmt: skip
+        pitches[b] = out[13]
+        _put(pack, out, at, b)
+    return tops, level, groups, planes, reused, at, pitches, _cut(pack, at[:, m])
+
+
+@numba.njit(cache=True, inline="always")
+def _surfaces(model_tops, kept, deck_height):  # type: ignore[no-untyped-def]
+    """The heights of the surfaces the model knows, sorted: floor, deck, the kept tops."""
+    known = np.empty(model_tops.size + 2)
+    known[0], known[1], known[2:] = 0.0, deck_height, model_tops
+    keep = np.ones(known.size, dtype=np.bool_)
+    keep[2:] = kept
+    return sorted_unique(known[keep])
+
+
+@numba.njit(cache=True, inline="always")
+def _planes(tops, seen, kept, groups, face_tol):  # type: ignore[no-untyped-def]
+    """Each face's band (the last whose band it lies in, -1: none) and each band's plane:
+    the median of its seen faces' heights."""
+    level = np.full(tops.size, -1, dtype=np.intp)
+    planes = np.empty(groups.shape[0])
+    in_band = np.empty(tops.size, dtype=np.bool_)
+    for b in range(groups.shape[0]):
+        lo, hi = groups[b, 0], groups[b, 1]
+        for j in range(tops.size):
+            # Hidden parcels whose top lies in a level's band render into it.
+            if kept[j] and tops[j] >= lo - face_tol and tops[j] <= hi + face_tol:
+                level[j] = b
+            in_band[j] = seen[j] and tops[j] >= lo and tops[j] <= hi
+        planes[b] = median(tops[in_band])
+    return level, planes
+
+
+@numba.njit(cache=True, inline="always")
+def _pack(r_n, h_n):  # type: ignore[no-untyped-def]
+    """Room for :func:`level_pixels`' arrays (but the pitch) of ``r_n`` region pixels and
+    ``h_n`` holes."""
+    return (
+        np.empty(r_n, dtype=np.intp), np.empty((r_n, 2)), np.empty((r_n, 2)), np.empty(r_n),
+        np.empty(r_n, dtype=np.bool_), np.empty(r_n, dtype=np.intp), np.empty((r_n, 2)),
+        np.empty((r_n, 2)), np.empty(r_n), np.empty((r_n, 2)), np.empty((r_n, 2)),
+        np.empty(r_n, dtype=np.bool_), np.empty(r_n), np.empty((h_n, 2)), np.empty(h_n),
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def _put(pack, out, at, b):  # type: ignore[no-untyped-def]
+    """Band ``b``'s :func:`level_pixels` arrays into the pack after band ``b - 1``'s."""
+    r, k, h = at[0, b], at[1, b], at[2, b]
+    r1, k1, h1 = r + out[0].size, k + out[5].size, h + out[15].size
+    at[0, b + 1], at[1, b + 1], at[2, b + 1] = r1, k1, h1
+    pack[0][r:r1], pack[1][r:r1], pack[2][r:r1] = out[0], out[1], out[2]
+    pack[3][r:r1], pack[4][r:r1] = out[3], out[4]
+    pack[5][k:k1], pack[6][k:k1], pack[7][k:k1], pack[8][k:k1] = out[5], out[6], out[7], out[8]
+    pack[9][k:k1], pack[10][k:k1], pack[11][k:k1] = out[9], out[10], out[11]
+    pack[12][k:k1], pack[13][h:h1], pack[14][h:h1] = out[12], out[14], out[15]
+
+
+@numba.njit(cache=True, inline="always")
+def _cut(pack, end):  # type: ignore[no-untyped-def]
+    """The pack's arrays up to ``end`` (region, pixels, holes)."""
+    r, k, h = end[0], end[1], end[2]
+    return (
+        pack[0][:r], pack[1][:r], pack[2][:r], pack[3][:r], pack[4][:r], pack[5][:k],
+        pack[6][:k], pack[7][:k], pack[8][:k], pack[9][:k], pack[10][:k], pack[11][:k],
+        pack[12][:k], pack[13][:h], pack[14][:h],
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def _previous(previous, lo, hi, height):  # type: ignore[no-untyped-def]
+    """The first previous level (row of lowest, highest, height) that is this one, or -1."""
+    for q in range(previous.shape[0]):
+        if previous[q, 0] == lo and previous[q, 1] == hi and previous[q, 2] == height:
+            return q
+    return -1
+
+
+@numba.njit(cache=True, inline="always")
+def _load_box(centers, half, yaws, pallet_center, pallet_half, pivot, pose, grow):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``levels._load_region``: the box (lo, hi) of the parcels' corners placed at ``pose``
+    (the deck's without parcels), grown by ``grow``."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+    deck = centers.shape[0] == 0
+    for f in range(1 if deck else centers.shape[0]):
+        cx, cy = (pallet_center[0], pallet_center[1]) if deck else (centers[f, 0], centers[f, 1])
+        wx, wy = (pallet_half[0], pallet_half[1]) if deck else (half[f, 0], half[f, 1])
+        yaw = 0.0 if deck else yaws[f]
+        cf, sf = math.cos(yaw), math.sin(yaw)
+        for u, v in ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)):
+            a, b = u * (2 * wx), v * (2 * wy)
+            dx = cx + (cf * a + -sf * b) - pivot[0]
+            dy = cy + (sf * a + cf * b) - pivot[1]
+            x, y = (c * dx + -s * dy) + pose[0], (s * dx + c * dy) + pose[1]
+            lo[0], lo[1] = min(lo[0], x), min(lo[1], y)
+            hi[0], hi[1] = max(hi[0], x), max(hi[1], y)
+    return lo - grow, hi + grow
