@@ -211,12 +211,11 @@ def _compiled_levels(
     heights: FloatArray | None,
     previous: list[Level] | None,
 ) -> tuple[list[Level], Faces]:
-    """:func:`build_levels` in one call (:func:`.compiled.levels.level_set`), the levels cut
-    from its concatenated arrays."""
+    """:func:`build_levels` in one call (:func:`.compiled.levels.level_set`)."""
     f, b = kernel.floats, kernel.bools
     previous = previous or []
     known = np.array([(*lv.band, lv.height) for lv in previous]).reshape(-1, 3)
-    tops, level, bands, planes, reused, at, pitches, pack = fast.level_set(
+    tops, level, bands, planes, reused, measured = fast.level_set(
         f(geom.tops if heights is None else heights), heights is None, f(geom.tops), b(seen),
         b(kept), b(scan.flying), float(params.coarse.phi_c_mm), float(geom.deck_height),
         f(known), f(geom.centers), f(geom.half), f(geom.yaws), f(geom.pallet_center),
@@ -225,22 +224,20 @@ def _compiled_levels(
         f(scan.rotation), f(scan.pitch), f(scan.direction), b(scan.saturated),
         *fraction_fields(scan), *fraction_constants(params.refine),
     )  # fmt: skip
-    (
-        region, region_hit, region_slope, region_fraction, region_usable, pixels, hit, slope,
-        fraction, e_col, e_row, on_face, area, holes_hit, holes_area,
-    ) = pack  # fmt: skip
     levels: list[Level] = []
-    (ra, pa, ha), taken = at.tolist(), reused.tolist()
-    heights_of, pitch_of = planes.tolist(), pitches.tolist()
-    for k, (lo, hi) in enumerate(bands.tolist()):
-        if taken[k] >= 0:
-            levels.append(previous[taken[k]])
+    fresh = iter(measured)
+    for height, band, taken in zip(planes.tolist(), bands.tolist(), reused.tolist(), strict=True):
+        if taken >= 0:
+            levels.append(previous[taken])
             continue
-        r, s, h = slice(ra[k], ra[k + 1]), slice(pa[k], pa[k + 1]), slice(ha[k], ha[k + 1])
+        (
+            region, region_hit, region_slope, region_fraction, region_usable, pixels, hit,
+            slope, fraction, e_col, e_row, on_face, area, pitch, holes_hit, holes_area,
+        ) = next(fresh)  # fmt: skip
         levels.append(Level(
-            heights_of[k], (lo, hi), pixels[s], hit[s], slope[s], e_col[s], e_row[s],
-            fraction[s], on_face[s], area[s], pitch_of[k], region[r], region_hit[r],
-            region_slope[r], region_fraction[r], region_usable[r], holes_hit[h], holes_area[h],
+            height, tuple(band), pixels, hit, slope, e_col, e_row, fraction, on_face, area,
+            pitch, region, region_hit, region_slope, region_fraction, region_usable, holes_hit,
+            holes_area,
         ))  # fmt: skip
     return levels, Faces(geom.half, level, geom.tops - geom.bases, tops)
 

@@ -129,9 +129,8 @@ def level_set(
     ``centers`` to ``pose``: the model and nominal pose (``_load_region``), ``grow`` how
     far the box grows; from ``camera`` on, :func:`level_pixels`' arguments.
     Returns the heights, each face's level, the bands (m, 2), their planes, which
-    previous level each takes over (-1: none), ``at`` (3, m + 1): where each band's
-    region, pixels and holes start in the pack, the pitches (m,), and the pack:
-    :func:`level_pixels`' arrays but the pitch, of all bands concatenated.
+    previous level each takes over (-1: none), and the list of :func:`level_pixels`'
+    results of the bands measured here, in order.
     """
     if measure:
         tops = measured(z_px[usable_px & ~flying], tops, seen, bands(tops, seen, above_tol), reach)
@@ -140,24 +139,18 @@ def level_set(
     surfaces = _surfaces(model_tops, kept, deck_height)
     candidates = np.flatnonzero(usable_px)
     level, planes = _planes(tops, seen, kept, groups, face_tol)
-    m = groups.shape[0]
-    reused, pitches = np.full(m, -1, dtype=np.intp), np.full(m, np.nan)
-    at = np.zeros((3, m + 1), dtype=np.intp)
-    pack = _pack(m * candidates.size, m * saturated.size)
-    for b in range(m):
+    reused = np.full(groups.shape[0], -1, dtype=np.intp)
+    measured_levels = []
+    for b in range(groups.shape[0]):
         reused[b] = _previous(previous, groups[b, 0], groups[b, 1], planes[b])
-        at[:, b + 1] = at[:, b]
-        if reused[b] >= 0:
-            continue
-        out = level_pixels(
-            candidates, planes[b], groups[b, 0], groups[b, 1], box_lo, box_hi, camera, rotation,
-            pitch, direction, saturated, z_px, high, low, sigma, usable_px, range_mm, amp_high,
-            amp_low, nb_height, nb_amp, nb_step, dir_z, ray_length, surfaces, noise_sigmas,
-            face_tol, above_tol, modulation_k, min_contrast,
-        )  # fmt: skip
-        pitches[b] = out[13]
-        _put(pack, out, at, b)
-    return tops, level, groups, planes, reused, at, pitches, _cut(pack, at[:, m])
+        if reused[b] < 0:
+            measured_levels.append(level_pixels(
+                candidates, planes[b], groups[b, 0], groups[b, 1], box_lo, box_hi, camera,
+                rotation, pitch, direction, saturated, z_px, high, low, sigma, usable_px,
+                range_mm, amp_high, amp_low, nb_height, nb_amp, nb_step, dir_z, ray_length,
+                surfaces, noise_sigmas, face_tol, above_tol, modulation_k, min_contrast,
+            ))  # fmt: skip
+    return tops, level, groups, planes, reused, measured_levels
 
 
 @numba.njit(cache=True, inline="always")
@@ -186,42 +179,6 @@ def _planes(tops, seen, kept, groups, face_tol):  # type: ignore[no-untyped-def]
             in_band[j] = seen[j] and tops[j] >= lo and tops[j] <= hi
         planes[b] = median(tops[in_band])
     return level, planes
-
-
-@numba.njit(cache=True, inline="always")
-def _pack(r_n, h_n):  # type: ignore[no-untyped-def]
-    """Room for :func:`level_pixels`' arrays (but the pitch) of ``r_n`` region pixels and
-    ``h_n`` holes."""
-    return (
-        np.empty(r_n, dtype=np.intp), np.empty((r_n, 2)), np.empty((r_n, 2)), np.empty(r_n),
-        np.empty(r_n, dtype=np.bool_), np.empty(r_n, dtype=np.intp), np.empty((r_n, 2)),
-        np.empty((r_n, 2)), np.empty(r_n), np.empty((r_n, 2)), np.empty((r_n, 2)),
-        np.empty(r_n, dtype=np.bool_), np.empty(r_n), np.empty((h_n, 2)), np.empty(h_n),
-    )  # fmt: skip
-
-
-@numba.njit(cache=True, inline="always")
-def _put(pack, out, at, b):  # type: ignore[no-untyped-def]
-    """Band ``b``'s :func:`level_pixels` arrays into the pack after band ``b - 1``'s."""
-    r, k, h = at[0, b], at[1, b], at[2, b]
-    r1, k1, h1 = r + out[0].size, k + out[5].size, h + out[15].size
-    at[0, b + 1], at[1, b + 1], at[2, b + 1] = r1, k1, h1
-    pack[0][r:r1], pack[1][r:r1], pack[2][r:r1] = out[0], out[1], out[2]
-    pack[3][r:r1], pack[4][r:r1] = out[3], out[4]
-    pack[5][k:k1], pack[6][k:k1], pack[7][k:k1], pack[8][k:k1] = out[5], out[6], out[7], out[8]
-    pack[9][k:k1], pack[10][k:k1], pack[11][k:k1] = out[9], out[10], out[11]
-    pack[12][k:k1], pack[13][h:h1], pack[14][h:h1] = out[12], out[14], out[15]
-
-
-@numba.njit(cache=True, inline="always")
-def _cut(pack, end):  # type: ignore[no-untyped-def]
-    """The pack's arrays up to ``end`` (region, pixels, holes)."""
-    r, k, h = end[0], end[1], end[2]
-    return (
-        pack[0][:r], pack[1][:r], pack[2][:r], pack[3][:r], pack[4][:r], pack[5][:k],
-        pack[6][:k], pack[7][:k], pack[8][:k], pack[9][:k], pack[10][:k], pack[11][:k],
-        pack[12][:k], pack[13][:h], pack[14][:h],
-    )  # fmt: skip
 
 
 @numba.njit(cache=True, inline="always")
