@@ -165,14 +165,10 @@ def _warm(compiled: Any) -> None:
         f + 1.0, yes, f + 2900.0, f + 1.0, f + 1.0, nine, nine, eight, f - 1.0, f + 1.0, f, 2.5,
         8.0, 10.0, 0.0, 5.0,
     )  # fmt: skip
-    for measure in (True, False):
-        compiled.level_set(
-            f + 100.0, measure, f + 100.0, yes, yes, ~yes, 50.0, 144.0, np.zeros((0, 3)), two,
-            half, f, np.zeros(2), np.ones(2), np.zeros(2), np.zeros(3), 10.0,
-            np.array([0.0, 0.0, 3000.0]), np.eye(3), np.ones(2), np.array([[0.0, 0.0, -1.0]]),
-            ~yes, f + 90.0, f + 100.0, f, f + 1.0, yes, f + 2900.0, f + 1.0, f + 1.0, nine, nine,
-            eight, f - 1.0, f + 1.0, 2.5, 8.0, 10.0, 0.0, 5.0,
-        )  # fmt: skip
+    compiled.level_bands(
+        f + 100.0, True, f + 100.0, yes, yes, f + 100.0, yes, ~yes, 50.0, 10.0, 2.5, 144.0,
+        np.zeros((0, 3)), two, half, f, np.zeros(2), np.ones(2), np.zeros(2), np.zeros(3), 10.0,
+    )  # fmt: skip
     compiled.level_edge_rows(
         two, two, f, two, f + 1.0, f, two.reshape(-1), two.reshape(-1) + 1.0, half,
         np.ones(1, dtype=np.bool_), np.zeros((1, 4)), 10.0, 10.0, 10.0, 2.0, i, f, two, two, 0,

@@ -211,29 +211,34 @@ def _compiled_levels(
     heights: FloatArray | None,
     previous: list[Level] | None,
 ) -> tuple[list[Level], Faces]:
-    """:func:`build_levels` in one call (:func:`.compiled.levels.level_set`)."""
+    """:func:`build_levels` compiled: one call up to the levels' pixels
+    (:func:`.compiled.levels.level_bands`), one per level measured (``level_pixels``)."""
     f, b = kernel.floats, kernel.bools
     previous = previous or []
     known = np.array([(*lv.band, lv.height) for lv in previous]).reshape(-1, 3)
-    tops, level, bands, planes, reused, measured = fast.level_set(
+    refine = params.refine
+    tops, level, bands, planes, reused, lo, hi, surfaces, usable = fast.level_bands(
         f(geom.tops if heights is None else heights), heights is None, f(geom.tops), b(seen),
-        b(kept), b(scan.flying), float(params.coarse.phi_c_mm), float(geom.deck_height),
-        f(known), f(geom.centers), f(geom.half), f(geom.yaws), f(geom.pallet_center),
-        f(geom.pallet_half), f(geom.pivot), f(nominal.as_array()),
-        float(params.placement.search_mm + params.refine.reach_mm), f(scan.camera),
-        f(scan.rotation), f(scan.pitch), f(scan.direction), b(scan.saturated),
-        *fraction_fields(scan), *fraction_constants(params.refine),
+        b(kept), f(scan.height), b(scan.usable), b(scan.flying), float(params.coarse.phi_c_mm),
+        float(refine.above_tolerance_mm), float(refine.face_tolerance_mm),
+        float(geom.deck_height), f(known), f(geom.centers), f(geom.half), f(geom.yaws),
+        f(geom.pallet_center), f(geom.pallet_half), f(geom.pivot), f(nominal.as_array()),
+        float(params.placement.search_mm + refine.reach_mm),
     )  # fmt: skip
     levels: list[Level] = []
-    fresh = iter(measured)
+    args: tuple[Any, ...] = ()
     for height, band, taken in zip(planes.tolist(), bands.tolist(), reused.tolist(), strict=True):
         if taken >= 0:
             levels.append(previous[taken])
             continue
+        args = args or (
+            f(scan.camera), f(scan.rotation), f(scan.pitch), f(scan.direction),
+            b(scan.saturated), *fraction_fields(scan), surfaces, *fraction_constants(refine),
+        )  # fmt: skip
         (
             region, region_hit, region_slope, region_fraction, region_usable, pixels, hit,
             slope, fraction, e_col, e_row, on_face, area, pitch, holes_hit, holes_area,
-        ) = next(fresh)  # fmt: skip
+        ) = fast.level_pixels(usable, height, band[0], band[1], lo, hi, *args)  # fmt: skip
         levels.append(Level(
             height, tuple(band), pixels, hit, slope, e_col, e_row, fraction, on_face, area,
             pitch, region, region_hit, region_slope, region_fraction, region_usable, holes_hit,

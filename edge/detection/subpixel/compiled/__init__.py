@@ -14,9 +14,9 @@
   ``neighbourhood``, ``neighbour_flags``, ``ground_rays``: called by :mod:`.scan`) and the
   floor plane (:func:`plane_hypotheses`, :func:`plane_scores`, :func:`refine_plane`);
 - :mod:`.levels`: :func:`level_pixels`, a level's region and what its pixels
-  measure (``levels.make_level``) in one call; :func:`level_set`, all of
+  measure (``levels.make_level``) in one call; :func:`level_bands`, the rest of
   ``levels.build_levels`` in one call (the tops measured and grouped by
-  :mod:`.tops` in plain loops, the load's box, each band's level);
+  :mod:`.tops` in plain loops, each face's level, the planes, the load's box);
 - :mod:`.moments`: the moments' inputs: each face's visible part
   (:func:`visible_parts`) and which face owns each face pixel of a level
   (:func:`owned_pixels`);
@@ -56,7 +56,7 @@ from edge.detection.subpixel.compiled.grid import (
     plane_scores,
     refine_plane,
 )
-from edge.detection.subpixel.compiled.levels import level_pixels, level_set
+from edge.detection.subpixel.compiled.levels import level_bands, level_pixels
 from edge.detection.subpixel.compiled.load import (
     edge_turn,
     load_shift,
@@ -98,8 +98,8 @@ __all__ = [
     "gn_steps",
     "ground_scan",
     "level_edge_rows",
+    "level_bands",
     "level_pixels",
-    "level_set",
     "level_score",
     "load_shift",
     "local",

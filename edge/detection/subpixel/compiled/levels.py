@@ -1,5 +1,5 @@
 """A level's pixels and what they measure, in one call (:func:`~..levels.make_level`), and
-all levels of a frame in one call (:func:`level_set`: ``levels.build_levels``)."""
+the rest of ``levels.build_levels`` in one (:func:`level_bands`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 
 from edge.detection.subpixel.compiled.coverage import face_fraction
 from edge.detection.subpixel.compiled.rays import footprints, plane_hits
-from edge.detection.subpixel.compiled.tops import bands, measured, median, sorted_unique
+from edge.detection.subpixel.compiled.tops import bands, chosen, measured, median, sorted_unique
 
 
 @numba.njit(cache=True, nogil=True)
@@ -114,53 +114,50 @@ def _holes(saturated, high, low, lo, hi):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(cache=True, nogil=True)
-def level_set(
-    tops, measure, model_tops, seen, kept, flying, reach, deck_height, previous, centers, half,
-    yaws, pallet_center, pallet_half, pivot, pose, grow, camera, rotation, pitch, direction,
-    saturated, z_px, high, low, sigma, usable_px, range_mm, amp_high, amp_low, nb_height, nb_amp,
-    nb_step, dir_z, ray_length, noise_sigmas, face_tol, above_tol, modulation_k, min_contrast,
+def level_bands(
+    tops, measure, model_tops, seen, kept, z_px, usable_px, flying, reach, gap, face_tol,
+    deck_height, previous, centers, half, yaws, pallet_center, pallet_half, pivot, pose, grow,
 ):  # type: ignore[no-untyped-def]  # fmt: skip
-    """``build_levels``: the faces' heights (``tops``, measured first if ``measure``) grouped
-    into bands, each face's level, each band's plane and :func:`level_pixels`.
+    """``build_levels`` up to :func:`level_pixels`: the faces' heights (``tops``, measured
+    first if ``measure``) grouped into bands, each face's level, each band's plane.
 
-    ``model_tops``: the model's tops (the known surfaces); ``flying``: the scan's;
-    ``reach``: the offset search's (``phi_c``); ``previous`` (q, 3): the previous levels'
-    (lowest, highest, height), a band that matches one is not measured again;
+    ``model_tops``: the model's tops (the known surfaces); ``z_px`` to ``flying``: the
+    scan's; ``reach``: the offset search's (``phi_c``); ``gap``: heights closer than this
+    share a band; ``previous`` (q, 3): the previous levels' (lowest, highest, height);
     ``centers`` to ``pose``: the model and nominal pose (``_load_region``), ``grow`` how
-    far the box grows; from ``camera`` on, :func:`level_pixels`' arguments.
-    Returns the heights, each face's level, the bands (m, 2), their planes, which
-    previous level each takes over (-1: none), and the list of :func:`level_pixels`'
-    results of the bands measured here, in order.
+    far the box grows.
+    Returns the heights, each face's level (-1: none), the bands (m, 2), their planes,
+    which previous level each is (-1: none, to be measured), the box (lo, hi) where the
+    load can be, the surfaces the model knows and the usable pixels: the rest of
+    :func:`level_pixels`' arguments.
     """
     if measure:
-        tops = measured(z_px[usable_px & ~flying], tops, seen, bands(tops, seen, above_tol), reach)
-    groups = bands(tops, seen, above_tol)
-    box_lo, box_hi = _load_box(centers, half, yaws, pallet_center, pallet_half, pivot, pose, grow)
-    surfaces = _surfaces(model_tops, kept, deck_height)
-    candidates = np.flatnonzero(usable_px)
+        solid_px = np.empty(z_px.size, dtype=np.bool_)
+        for p in range(z_px.size):
+            solid_px[p] = usable_px[p] and not flying[p]
+        solid = chosen(z_px, solid_px)
+        tops = measured(solid, tops, seen, bands(tops, seen, gap), reach)
+    groups = bands(tops, seen, gap)
     level, planes = _planes(tops, seen, kept, groups, face_tol)
-    reused = np.full(groups.shape[0], -1, dtype=np.intp)
-    measured_levels = []
+    reused = np.empty(groups.shape[0], dtype=np.intp)
     for b in range(groups.shape[0]):
         reused[b] = _previous(previous, groups[b, 0], groups[b, 1], planes[b])
-        if reused[b] < 0:
-            measured_levels.append(level_pixels(
-                candidates, planes[b], groups[b, 0], groups[b, 1], box_lo, box_hi, camera,
-                rotation, pitch, direction, saturated, z_px, high, low, sigma, usable_px,
-                range_mm, amp_high, amp_low, nb_height, nb_amp, nb_step, dir_z, ray_length,
-                surfaces, noise_sigmas, face_tol, above_tol, modulation_k, min_contrast,
-            ))  # fmt: skip
-    return tops, level, groups, planes, reused, measured_levels
+    box_lo, box_hi = _load_box(centers, half, yaws, pallet_center, pallet_half, pivot, pose, grow)
+    surfaces = _surfaces(model_tops, kept, deck_height)
+    return tops, level, groups, planes, reused, box_lo, box_hi, surfaces, np.flatnonzero(usable_px)
 
 
 @numba.njit(cache=True, inline="always")
 def _surfaces(model_tops, kept, deck_height):  # type: ignore[no-untyped-def]
     """The heights of the surfaces the model knows, sorted: floor, deck, the kept tops."""
     known = np.empty(model_tops.size + 2)
-    known[0], known[1], known[2:] = 0.0, deck_height, model_tops
-    keep = np.ones(known.size, dtype=np.bool_)
-    keep[2:] = kept
-    return sorted_unique(known[keep])
+    known[0], known[1] = 0.0, deck_height
+    n = 2
+    for j in range(model_tops.size):  # (no slice assignments: slow to compile)
+        if kept[j]:
+            known[n] = model_tops[j]
+            n += 1
+    return sorted_unique(known[:n])
 
 
 @numba.njit(cache=True, inline="always")
@@ -177,7 +174,7 @@ def _planes(tops, seen, kept, groups, face_tol):  # type: ignore[no-untyped-def]
             if kept[j] and tops[j] >= lo - face_tol and tops[j] <= hi + face_tol:
                 level[j] = b
             in_band[j] = seen[j] and tops[j] >= lo and tops[j] <= hi
-        planes[b] = median(tops[in_band])
+        planes[b] = median(chosen(tops, in_band))
     return level, planes
 
 
@@ -195,18 +192,22 @@ def _load_box(centers, half, yaws, pallet_center, pallet_half, pivot, pose, grow
     """``levels._load_region``: the box (lo, hi) of the parcels' corners placed at ``pose``
     (the deck's without parcels), grown by ``grow``."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+    lo, hi = np.empty(2), np.empty(2)
+    lo[0] = lo[1] = math.inf
+    hi[0] = hi[1] = -math.inf
     deck = centers.shape[0] == 0
     for f in range(1 if deck else centers.shape[0]):
         cx, cy = (pallet_center[0], pallet_center[1]) if deck else (centers[f, 0], centers[f, 1])
         wx, wy = (pallet_half[0], pallet_half[1]) if deck else (half[f, 0], half[f, 1])
         yaw = 0.0 if deck else yaws[f]
         cf, sf = math.cos(yaw), math.sin(yaw)
-        for u, v in ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)):
-            a, b = u * (2 * wx), v * (2 * wy)
+        for k in range(4):  # counter-clockwise from (-0.5, -0.5), as rect_corners
+            a = (0.5 if k == 1 or k == 2 else -0.5) * (2 * wx)
+            b = (0.5 if k >= 2 else -0.5) * (2 * wy)
             dx = cx + (cf * a + -sf * b) - pivot[0]
             dy = cy + (sf * a + cf * b) - pivot[1]
             x, y = (c * dx + -s * dy) + pose[0], (s * dx + c * dy) + pose[1]
             lo[0], lo[1] = min(lo[0], x), min(lo[1], y)
             hi[0], hi[1] = max(hi[0], x), max(hi[1], y)
-    return lo - grow, hi + grow
+    lo[0], lo[1], hi[0], hi[1] = lo[0] - grow, lo[1] - grow, hi[0] + grow, hi[1] + grow
+    return lo, hi

@@ -41,7 +41,7 @@ def sorted_unique(values):  # type: ignore[no-untyped-def]
 @numba.njit(cache=True)
 def bands(tops, seen, gap):  # type: ignore[no-untyped-def]
     """``levels.group_heights(tops[seen], gap)`` as (m, 2) rows (lowest, highest)."""
-    heights = sorted_unique(tops[seen])
+    heights = sorted_unique(chosen(tops, seen))
     out = np.empty((heights.size, 2))
     m = 0
     for k in range(heights.size):
@@ -68,7 +68,7 @@ def median(values):  # type: ignore[no-untyped-def]
     return (below + a[k]) / 2
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _select(a, k):  # type: ignore[no-untyped-def]
     """Reorder ``a`` so that ``a[k]`` is its k-th smallest and nothing before it larger."""
     lo, hi = 0, a.size - 1
@@ -102,12 +102,12 @@ def measured(solid, tops, seen, groups, reach):  # type: ignore[no-untyped-def]
         below = groups[k - 1, 1] if k > 0 else -np.inf
         above = groups[k + 1, 0] if k + 1 < m else np.inf
         room = min(reach, (lo - below) / 2, (above - hi) / 2) - WINDOW_MM
-        inside = np.empty(tops.size, dtype=np.bool_)
+        seen_here = np.empty(tops.size, dtype=np.bool_)
         for j in range(tops.size):
-            inside[j] = tops[j] >= lo and tops[j] <= hi
-        offset = level_offset(solid, sorted_unique(tops[seen & inside]), room)
+            seen_here[j] = seen[j] and tops[j] >= lo and tops[j] <= hi
+        offset = level_offset(solid, sorted_unique(chosen(tops, seen_here)), room)
         for j in range(tops.size):
-            if inside[j]:
+            if tops[j] >= lo and tops[j] <= hi:
                 out[j] = tops[j] + offset
     return out
 
@@ -119,15 +119,22 @@ def level_offset(solid, heights, reach):  # type: ignore[no-untyped-def]
     if reach <= 0:
         return 0.0
     lo, hi = heights[0] - reach - WINDOW_MM, heights[-1] + reach + WINDOW_MM
-    near = solid[(solid >= lo) & (solid <= hi)]
+    near = np.empty(solid.size)
+    n_near = 0
+    for i in range(solid.size):
+        if solid[i] >= lo and solid[i] <= hi:
+            near[n_near] = solid[i]
+            n_near += 1
+    near = near[:n_near]
     if near.size < MIN_PIXELS:
         return 0.0
-    counts = _votes(near, heights, reach)
+    grid = _grid(reach)
+    counts = _votes(near, heights, grid)
     best_k = 0
     for k in range(counts.size):
         if counts[k] > counts[best_k]:
             best_k = k
-    best = _grid(reach)[best_k]
+    best = grid[best_k]
     rest = np.empty(near.size)
     n = 0
     for i in range(near.size):
@@ -143,7 +150,7 @@ def level_offset(solid, heights, reach):  # type: ignore[no-untyped-def]
     return best + (median(rest[:n]) if n > 0 else 0.0)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _grid(reach):  # type: ignore[no-untyped-def]
     """``np.arange(-reach, reach + STEP_MM / 2, STEP_MM)``, value for value as numpy fills it."""
     start, stop = -reach, reach + STEP_MM / 2
@@ -159,13 +166,14 @@ def _grid(reach):  # type: ignore[no-untyped-def]
     return grid
 
 
-@numba.njit(cache=True, inline="always")
-def _votes(near, heights, reach):  # type: ignore[no-untyped-def]
+@numba.njit(cache=True)
+def _votes(near, heights, grid):  # type: ignore[no-untyped-def]
     """How many (pixel, height) votes ``near - heights`` lie within the window of each grid
     offset: each vote adds one to the run of grid points whose window holds it."""
-    grid = _grid(reach)
     n = grid.size
-    lows, highs = grid - WINDOW_MM, grid + WINDOW_MM  # nondecreasing, as the grid
+    lows, highs = np.empty(n), np.empty(n)  # nondecreasing, as the grid
+    for k in range(n):
+        lows[k], highs[k] = grid[k] - WINDOW_MM, grid[k] + WINDOW_MM
     step = (grid[1] - grid[0]) if n > 1 else STEP_MM
     diff = np.zeros(n + 1, dtype=np.intp)
     for i in range(near.size):
@@ -191,3 +199,15 @@ def _votes(near, heights, reach):  # type: ignore[no-untyped-def]
         run += diff[k]
         counts[k] = run
     return counts
+
+
+@numba.njit(cache=True)
+def chosen(values, which):  # type: ignore[no-untyped-def]
+    """``values[which]``."""
+    out = np.empty(values.size)
+    n = 0
+    for k in range(values.size):
+        if which[k]:
+            out[n] = values[k]
+            n += 1
+    return out[:n]
