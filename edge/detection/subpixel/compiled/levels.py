@@ -144,7 +144,13 @@ def level_bands(
         reused[b] = _previous(previous, groups[b, 0], groups[b, 1], planes[b])
     box_lo, box_hi = _load_box(centers, half, yaws, pallet_center, pallet_half, pivot, pose, grow)
     surfaces = _surfaces(model_tops, kept, deck_height)
-    return tops, level, groups, planes, reused, box_lo, box_hi, surfaces, np.flatnonzero(usable_px)
+    usable = np.empty(usable_px.size, dtype=np.intp)
+    n = 0
+    for p in range(usable_px.size):
+        if usable_px[p]:
+            usable[n] = p
+            n += 1
+    return tops, level, groups, planes, reused, box_lo, box_hi, surfaces, usable[:n]
 
 
 @numba.njit(cache=True, inline="always")
@@ -164,7 +170,8 @@ def _surfaces(model_tops, kept, deck_height):  # type: ignore[no-untyped-def]
 def _planes(tops, seen, kept, groups, face_tol):  # type: ignore[no-untyped-def]
     """Each face's band (the last whose band it lies in, -1: none) and each band's plane:
     the median of its seen faces' heights."""
-    level = np.full(tops.size, -1, dtype=np.intp)
+    level = np.empty(tops.size, dtype=np.intp)
+    level[:] = -1
     planes = np.empty(groups.shape[0])
     in_band = np.empty(tops.size, dtype=np.bool_)
     for b in range(groups.shape[0]):

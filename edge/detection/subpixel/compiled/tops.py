@@ -99,8 +99,8 @@ def measured(solid, tops, seen, groups, reach):  # type: ignore[no-untyped-def]
     m = groups.shape[0]
     for k in range(m):
         lo, hi = groups[k, 0], groups[k, 1]
-        below = groups[k - 1, 1] if k > 0 else -np.inf
-        above = groups[k + 1, 0] if k + 1 < m else np.inf
+        below = groups[k - 1, 1] if k > 0 else -math.inf
+        above = groups[k + 1, 0] if k + 1 < m else math.inf
         room = min(reach, (lo - below) / 2, (above - hi) / 2) - WINDOW_MM
         seen_here = np.empty(tops.size, dtype=np.bool_)
         for j in range(tops.size):
