@@ -3,7 +3,7 @@
 
 No ``np.sort``, ``np.unique``, ``np.median`` or ``np.searchsorted``: numba takes
 seconds to compile each. The heights are a few dozen (insertion sort); the
-offset vote counts each vote on the grid points it covers (a difference array),
+offset vote counts each vote on the run of grid points it covers (a difference array),
 and a median of many values is a quickselect.
 """
 
@@ -128,12 +128,32 @@ def level_offset(solid, heights, reach):  # type: ignore[no-untyped-def]
     near = near[:n_near]
     if near.size < MIN_PIXELS:
         return 0.0
-    grid = _grid(reach)
-    counts = _votes(near, heights, grid)
-    best_k = 0
-    for k in range(counts.size):
-        if counts[k] > counts[best_k]:
-            best_k = k
+    # The grid: np.arange(-reach, reach + STEP_MM / 2, STEP_MM) value for value as numpy
+    # fills it; each (pixel, height) vote adds one to the run of grid points whose window
+    # [g - WINDOW_MM, g + WINDOW_MM] holds it (a difference array).
+    n = max(int(math.ceil((reach + STEP_MM / 2 + reach) / STEP_MM)), 1)
+    delta = (-reach + STEP_MM) - -reach
+    grid = np.empty(n)
+    for k in range(n):
+        grid[k] = -reach if k == 0 else (-reach + STEP_MM if k == 1 else -reach + k * delta)
+    runs = np.zeros(n + 1, dtype=np.intp)
+    for i in range(near.size):
+        for j in range(heights.size):
+            v = near[i] - heights[j]
+            first = min(max(int((v - WINDOW_MM + reach) / delta) - 1, 0), n)  # at or below
+            while first < n and grid[first] + WINDOW_MM < v:
+                first += 1
+            last = min(max(int((v + WINDOW_MM + reach) / delta) + 2, -1), n - 1)  # at or above
+            while last >= 0 and grid[last] - WINDOW_MM > v:
+                last -= 1
+            if first <= last:
+                runs[first] += 1
+                runs[last + 1] -= 1
+    best_k, run, most = 0, 0, -1
+    for k in range(n):
+        run += runs[k]
+        if run > most:
+            best_k, most = k, run
     best = grid[best_k]
     rest = np.empty(near.size)
     n = 0
@@ -148,57 +168,6 @@ def level_offset(solid, heights, reach):  # type: ignore[no-untyped-def]
             rest[n] = d
             n += 1
     return best + (median(rest[:n]) if n > 0 else 0.0)
-
-
-@numba.njit(cache=True)
-def _grid(reach):  # type: ignore[no-untyped-def]
-    """``np.arange(-reach, reach + STEP_MM / 2, STEP_MM)``, value for value as numpy fills it."""
-    start, stop = -reach, reach + STEP_MM / 2
-    n = max(int(math.ceil((stop - start) / STEP_MM)), 0)
-    grid = np.empty(n)
-    if n > 0:
-        grid[0] = start
-    if n > 1:
-        grid[1] = start + STEP_MM
-    delta = (start + STEP_MM) - start
-    for k in range(2, n):
-        grid[k] = start + k * delta
-    return grid
-
-
-@numba.njit(cache=True)
-def _votes(near, heights, grid):  # type: ignore[no-untyped-def]
-    """How many (pixel, height) votes ``near - heights`` lie within the window of each grid
-    offset: each vote adds one to the run of grid points whose window holds it."""
-    n = grid.size
-    lows, highs = np.empty(n), np.empty(n)  # nondecreasing, as the grid
-    for k in range(n):
-        lows[k], highs[k] = grid[k] - WINDOW_MM, grid[k] + WINDOW_MM
-    step = (grid[1] - grid[0]) if n > 1 else STEP_MM
-    diff = np.zeros(n + 1, dtype=np.intp)
-    for i in range(near.size):
-        for j in range(heights.size):
-            v = near[i] - heights[j]
-            x = (v - grid[0]) / step
-            first = min(max(int(math.floor(x - WINDOW_MM / step)), 0), n)  # highs[first] >= v
-            while first > 0 and highs[first - 1] >= v:
-                first -= 1
-            while first < n and highs[first] < v:
-                first += 1
-            last = min(max(int(math.floor(x + WINDOW_MM / step)), -1), n - 1)  # lows[last] <= v
-            while last < n - 1 and lows[last + 1] <= v:
-                last += 1
-            while last >= 0 and lows[last] > v:
-                last -= 1
-            if first <= last:
-                diff[first] += 1
-                diff[last + 1] -= 1
-    counts = np.empty(n, dtype=np.intp)
-    run = 0
-    for k in range(n):
-        run += diff[k]
-        counts[k] = run
-    return counts
 
 
 @numba.njit(cache=True)
