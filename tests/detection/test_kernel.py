@@ -754,35 +754,55 @@ def test_compiled_presence_equals_numpy() -> None:
     assert present > 20 and absent > 5 and covered > 5
 
 
-def test_compiled_bands_and_medians_equal_numpy() -> None:
-    """The heights' bands and the medians of :mod:`.compiled.tops` against levels.py's
-    numpy: load-space scenes' tops, and heights made to lie 0.5 mm apart up to far apart,
-    equal, unseen, of odd and even counts."""
+def test_compiled_tops_equal_numpy() -> None:
+    """The heights' bands, the offset vote and the medians of :mod:`.compiled.tops` against
+    levels.py's numpy: load-space scenes, and votes made to tie, to find too few pixels, to
+    have no room, and several levels at fractional distances."""
     from edge.detection.subpixel import levels as lv  # noqa: PLC0415
     from edge.detection.subpixel.compiled import tops as ct  # noqa: PLC0415
 
+    assert (ct.MIN_PIXELS, ct.WINDOW_MM, ct.STEP_MM) == (
+        lv.MIN_LEVEL_PIXELS, lv.OFFSET_WINDOW_MM, lv.OFFSET_STEP_MM,
+    )  # fmt: skip
     rng = np.random.default_rng(14)
     for n in (1, 2, 3, 4, 7, 10, 501, 1000):  # odd and even, duplicates
         for values in (rng.normal(0, 3, n), rng.integers(-3, 4, n).astype(float)):
             assert ct.median(values) == np.median(values)
+    p = DEFAULT_PARAMS
     cases = []
     for scene, _ in scenes():
+        scan, _ = scan_frame(scene.frame, p.preprocess, p.refine)
+        assert isinstance(scan, Scan)
         geom = ModelGeometry.from_model(scene.model)
         seen = visible_among(geom.covered_by, np.ones(geom.tops.size, dtype=bool))
-        cases.append((geom.tops, seen, 40.0))
-    for k in range(60):
+        cases.append((scan.height[scan.usable & ~scan.flying], geom.tops, seen, 40.0, 50.0))
+    for _ in range(60):  # levels 0.5 mm apart up to far apart, few or many pixels
         tops = np.round(rng.uniform(100, 900, rng.integers(1, 12)) * 2) / 2
         tops = np.r_[tops, tops[: rng.integers(0, 3)]]  # equal heights
-        gap = [0.5, 20.0, rng.uniform(0.5, 60)][k % 3]  # some heights exactly gap apart
-        cases.append((tops, rng.random(tops.size) < 0.8, gap))
-    cases.append((np.array([404.0, 424.0, 684.0, 704.5]), np.ones(4, dtype=bool), 20.0))
-    several = 0
-    for tops, seen, gap in cases:
+        z = np.concatenate(
+            [rng.normal(h + rng.uniform(-20, 20), 2, rng.integers(0, 60)) for h in tops]
+        )
+        cases.append((z, tops, rng.random(tops.size) < 0.8, rng.uniform(5, 60), rng.uniform(0, 60)))
+    grid_z = np.r_[np.full(20, 400.0), np.full(20, 420.0)]  # offsets -8..8 and 12..22 tie
+    cases += [(grid_z, np.array([400.0]), np.ones(1, bool), 40.0, 30.0)]
+    cases += [(grid_z[:9], np.array([400.0]), np.ones(1, bool), 40.0, 30.0)]  # too few pixels
+    fractional = 0
+    for solid, tops, seen, gap, reach in cases:
         groups = lv.group_heights(tops[seen], gap)
         assert ct.bands(tops, seen, gap).tolist() == [list(g) for g in groups]
-        np.testing.assert_array_equal(ct.sorted_unique(tops), np.unique(tops))
-        several += len(groups) > 1
-    assert several > 20
+        fast = ct.measured(solid, tops, seen, ct.bands(tops, seen, gap), reach)
+        np.testing.assert_array_equal(fast, lv.measured_tops(solid, tops, seen, groups, reach))
+        for lo, hi in groups:
+            heights = np.unique(tops[seen & (tops >= lo) & (tops <= hi)])
+            for room in (reach - 8.0, reach - 7.5, reach - 7.7, -1.0):
+                assert ct.level_offset(solid, heights, room) == lv._level_offset(
+                    solid, heights, room
+                )
+                fractional += room % 1 != 0
+    # The first of the tie, -8, refined by the median (+8): the last would give 20.
+    assert ct.level_offset(grid_z, np.array([400.0]), 22.0) == 0.0
+    assert lv._level_offset(grid_z, np.array([400.0]), 22.0) == 0.0
+    assert fractional > 50
 
 
 def test_compiled_levels_take_over_previous_levels_as_numpy_does() -> None:

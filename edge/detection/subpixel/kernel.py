@@ -166,8 +166,8 @@ def _warm(compiled: Any) -> None:
         8.0, 10.0, 0.0, 5.0,
     )  # fmt: skip
     compiled.level_bands(
-        f + 100.0, f + 100.0, yes, yes, yes, 10.0, 2.5, 144.0, np.zeros((0, 3)), two, half, f,
-        np.zeros(2), np.ones(2), np.zeros(2), np.zeros(3), 10.0,
+        f + 100.0, True, f + 100.0, yes, yes, f + 100.0, yes, ~yes, 50.0, 10.0, 2.5, 144.0,
+        np.zeros((0, 3)), two, half, f, np.zeros(2), np.ones(2), np.zeros(2), np.zeros(3), 10.0,
     )  # fmt: skip
     compiled.level_edge_rows(
         two, two, f, two, f + 1.0, f, two.reshape(-1), two.reshape(-1) + 1.0, half,

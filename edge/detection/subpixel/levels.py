@@ -211,24 +211,19 @@ def _compiled_levels(
     heights: FloatArray | None,
     previous: list[Level] | None,
 ) -> tuple[list[Level], Faces]:
-    """:func:`build_levels` compiled: the tops measured as numpy does, then one call up to
-    the levels' pixels (:func:`.compiled.levels.level_bands`), one per level measured
-    (``level_pixels``)."""
+    """:func:`build_levels` compiled: one call up to the levels' pixels
+    (:func:`.compiled.levels.level_bands`), one per level measured (``level_pixels``)."""
     f, b = kernel.floats, kernel.bools
     previous = previous or []
     known = np.array([(*lv.band, lv.height) for lv in previous]).reshape(-1, 3)
     refine = params.refine
-    tops = geom.tops if heights is None else heights
-    if heights is None:  # as numpy measures them: compiled, they took ~2 s more to compile
-        solid = scan.height[scan.usable & ~scan.flying]
-        groups = group_heights(tops[seen], refine.above_tolerance_mm)
-        tops = measured_tops(solid, tops, seen, groups, params.coarse.phi_c_mm)
-    tops = f(tops)
-    level, bands, planes, reused, lo, hi, surfaces, usable = fast.level_bands(
-        tops, f(geom.tops), b(seen), b(kept), b(scan.usable), float(refine.above_tolerance_mm),
-        float(refine.face_tolerance_mm), float(geom.deck_height), f(known), f(geom.centers),
-        f(geom.half), f(geom.yaws), f(geom.pallet_center), f(geom.pallet_half), f(geom.pivot),
-        f(nominal.as_array()), float(params.placement.search_mm + refine.reach_mm),
+    tops, level, bands, planes, reused, lo, hi, surfaces, usable = fast.level_bands(
+        f(geom.tops if heights is None else heights), heights is None, f(geom.tops), b(seen),
+        b(kept), f(scan.height), b(scan.usable), b(scan.flying), float(params.coarse.phi_c_mm),
+        float(refine.above_tolerance_mm), float(refine.face_tolerance_mm),
+        float(geom.deck_height), f(known), f(geom.centers), f(geom.half), f(geom.yaws),
+        f(geom.pallet_center), f(geom.pallet_half), f(geom.pivot), f(nominal.as_array()),
+        float(params.placement.search_mm + refine.reach_mm),
     )  # fmt: skip
     levels: list[Level] = []
     args: tuple[Any, ...] = ()

@@ -15,9 +15,8 @@
   floor plane (:func:`plane_hypotheses`, :func:`plane_scores`, :func:`refine_plane`);
 - :mod:`.levels`: :func:`level_pixels`, a level's region and what its pixels
   measure (``levels.make_level``) in one call; :func:`level_bands`, the rest of
-  ``levels.build_levels`` after the tops are measured, in one call (the heights
-  grouped by :mod:`.tops` in plain loops, each face's level, the planes, the
-  load's box);
+  ``levels.build_levels`` in one call (the tops measured and grouped by
+  :mod:`.tops` in plain loops, each face's level, the planes, the load's box);
 - :mod:`.moments`: the moments' inputs: each face's visible part
   (:func:`visible_parts`) and which face owns each face pixel of a level
   (:func:`owned_pixels`);

@@ -10,7 +10,7 @@ import numpy as np
 
 from edge.detection.subpixel.compiled.coverage import face_fraction
 from edge.detection.subpixel.compiled.rays import footprints, plane_hits
-from edge.detection.subpixel.compiled.tops import bands, chosen, median, sorted_unique
+from edge.detection.subpixel.compiled.tops import bands, chosen, measured, median, sorted_unique
 
 
 @numba.njit(cache=True, nogil=True)
@@ -115,21 +115,28 @@ def _holes(saturated, high, low, lo, hi):  # type: ignore[no-untyped-def]
 
 @numba.njit(cache=True, nogil=True)
 def level_bands(
-    tops, model_tops, seen, kept, usable_px, gap, face_tol, deck_height, previous, centers, half,
-    yaws, pallet_center, pallet_half, pivot, pose, grow,
+    tops, measure, model_tops, seen, kept, z_px, usable_px, flying, reach, gap, face_tol,
+    deck_height, previous, centers, half, yaws, pallet_center, pallet_half, pivot, pose, grow,
 ):  # type: ignore[no-untyped-def]  # fmt: skip
-    """``build_levels`` from the faces' heights to :func:`level_pixels`: the heights
-    (``tops``) grouped into bands, each face's level, each band's plane.
+    """``build_levels`` up to :func:`level_pixels`: the faces' heights (``tops``, measured
+    first if ``measure``) grouped into bands, each face's level, each band's plane.
 
-    ``model_tops``: the model's tops (the known surfaces); ``usable_px``: the scan's;
-    ``gap``: heights closer than this share a band; ``previous`` (q, 3): the previous
-    levels' (lowest, highest, height); ``centers`` to ``pose``: the model and nominal pose
-    (``_load_region``), ``grow`` how far the box grows.
-    Returns each face's level (-1: none), the bands (m, 2), their planes, which previous
-    level each is (-1: none, to be measured), the box (lo, hi) where the load can be, the
-    surfaces the model knows and the usable pixels: the rest of :func:`level_pixels`'
-    arguments.
+    ``model_tops``: the model's tops (the known surfaces); ``z_px`` to ``flying``: the
+    scan's; ``reach``: the offset search's (``phi_c``); ``gap``: heights closer than this
+    share a band; ``previous`` (q, 3): the previous levels' (lowest, highest, height);
+    ``centers`` to ``pose``: the model and nominal pose (``_load_region``), ``grow`` how
+    far the box grows.
+    Returns the heights, each face's level (-1: none), the bands (m, 2), their planes,
+    which previous level each is (-1: none, to be measured), the box (lo, hi) where the
+    load can be, the surfaces the model knows and the usable pixels: the rest of
+    :func:`level_pixels`' arguments.
     """
+    if measure:
+        solid_px = np.empty(z_px.size, dtype=np.bool_)
+        for p in range(z_px.size):
+            solid_px[p] = usable_px[p] and not flying[p]
+        solid = chosen(z_px, solid_px)
+        tops = measured(solid, tops, seen, bands(tops, seen, gap), reach)
     groups = bands(tops, seen, gap)
     level, planes = _planes(tops, seen, kept, groups, face_tol)
     reused = np.empty(groups.shape[0], dtype=np.intp)
@@ -143,7 +150,7 @@ def level_bands(
         if usable_px[p]:
             usable[n] = p
             n += 1
-    return level, groups, planes, reused, box_lo, box_hi, surfaces, usable[:n]
+    return tops, level, groups, planes, reused, box_lo, box_hi, surfaces, usable[:n]
 
 
 @numba.njit(cache=True, inline="always")
