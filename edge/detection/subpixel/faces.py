@@ -21,7 +21,7 @@ are first caught by the moments of the pixels each face owns
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -45,7 +45,15 @@ from edge.detection.subpixel.gauss_newton import (
 )
 from edge.detection.subpixel.levels import Faces, Level
 from edge.detection.subpixel.scan import Scan
-from edge.detection.subpixel.walls import MIN_SHADOW_MM, in_wall_band, wall_points, wall_shadows
+from edge.detection.subpixel.walls import (
+    ABUT_MM,
+    MIN_SHADOW_MM,
+    PROBE_MM,
+    WALL_REACH_MM,
+    in_wall_band,
+    wall_points,
+    wall_shadows,
+)
 from edge.geometry import FloatArray
 
 # Beyond the blur and the largest step, a pixel this far outside a face can still render it.
@@ -85,6 +93,12 @@ def fit_faces(
     -------
     centers, yaws after the fit, and the number of rows of the last step.
     """
+    fast = kernel.compiled()
+    if fast is not None:
+        return _compiled_fit(
+            fast, scan, levels, faces, centers, yaws, present, moving, rigid, iterations, params,
+            params.blur_mm if blur_mm is None else blur_mm,
+        )  # fmt: skip
     start = np.column_stack([centers, yaws])
     centers, yaws = centers.copy(), yaws.copy()
     mov = np.flatnonzero(moving & present)
@@ -110,16 +124,63 @@ def fit_faces(
     )  # fmt: skip
     w_half = np.where(w_edge < 2, faces.half[w_face, 0], faces.half[w_face, 1])
     walls = WallRows(w_face, w_edge, w_xy, w_pitch, w_half)
-    compiled = kernel.steps()
-    if compiled is None:
-        rows_used = _numpy_steps(
-            edges, walls, unknowns, centers, yaws, start, iterations, blur0, params
-        )
-    else:
-        rows_used = _compiled_steps(
-            compiled, edges, walls, unknowns, centers, yaws, start, iterations, blur0, params
-        )
+    rows_used = _numpy_steps(
+        edges, walls, unknowns, centers, yaws, start, iterations, blur0, params
+    )
     return centers, yaws, rows_used
+
+
+def _compiled_fit(
+    fast: Any,
+    scan: Scan,
+    levels: list[Level],
+    faces: Faces,
+    centers: FloatArray,
+    yaws: FloatArray,
+    present: NDArray[np.bool_],
+    moving: NDArray[np.bool_],
+    rigid: bool,
+    iterations: int,
+    params: RefineParams,
+    blur0: float,
+) -> tuple[FloatArray, FloatArray, int]:
+    """:func:`fit_faces` in one compiled call (:mod:`.compiled.facefit`)."""
+    f, b = kernel.floats, kernel.bools
+    centers = np.array(centers, dtype=float, order="C")
+    yaws = np.array(yaws, dtype=float, order="C")
+    consts = np.array(
+        [
+            params.face_tolerance_mm, params.robust_scale, params.prior_mm, params.prior_deg,
+            params.max_step_mm, params.max_step_deg, PROBE_MM, ABUT_MM, MIN_SHADOW_MM,
+            WALL_REACH_MM, EDGE_SLACK_MM, WALL_SLACK_MM,
+        ]
+    )  # fmt: skip
+    rows = fast.face_fit(
+        f(scan.camera), f(scan.xy), f(scan.height), b(scan.usable), f(faces.half),
+        kernel.ints(faces.level), f(faces.wall), f(faces.height), *_packed(levels), centers,
+        yaws, b(present), b(moving), bool(rigid), int(iterations), float(blur0), SHARP_STEPS,
+        consts,
+    )  # fmt: skip
+    return centers, yaws, int(rows)
+
+
+def _packed(levels: list[Level]) -> tuple[Any, ...]:
+    """The levels as :mod:`.compiled.facefit` takes them: their pixels' hit, slope, fraction,
+    e_col, e_row one level after the other, where each level starts, its pitch and height."""
+    sizes = [lv.pixels.size for lv in levels]
+    starts = np.zeros(len(levels) + 1, dtype=np.intp)
+    np.cumsum(sizes, out=starts[1:])
+    two, one = [np.zeros((0, 2))], [np.zeros(0)]
+    return (
+        np.concatenate(two + [lv.hit for lv in levels]),
+        np.concatenate(two + [lv.slope for lv in levels]),
+        np.concatenate(one + [lv.fraction for lv in levels]),
+        np.concatenate(two + [lv.e_col for lv in levels]),
+        np.concatenate(two + [lv.e_row for lv in levels]),
+        starts,
+        np.array([lv.pitch for lv in levels], dtype=float),
+        np.array([lv.height for lv in levels], dtype=float),
+    )
 
 
 def _numpy_steps(
@@ -151,35 +212,6 @@ def _numpy_steps(
             prior_terms(hess, grad, centers, yaws, start, unknowns, params)
         apply_step(damped_step(hess, grad, params), centers, yaws, unknowns)
     return rows_used
-
-
-def _compiled_steps(
-    compiled: Callable[..., int],
-    edges: EdgeRows,
-    walls: WallRows,
-    unknowns: Unknowns,
-    centers: FloatArray,
-    yaws: FloatArray,
-    start: FloatArray,
-    iterations: int,
-    blur0: float,
-    params: RefineParams,
-) -> int:
-    """The same steps in one compiled call (:mod:`.compiled`); poses move in place."""
-    ints, floats = kernel.ints, kernel.floats
-    return int(
-        compiled(
-            edges.n_rows, ints(edges.pair_row), ints(edges.face), floats(edges.hx),
-            floats(edges.hy), floats(edges.ecx), floats(edges.ecy), floats(edges.erx),
-            floats(edges.ery), floats(edges.half), floats(edges.fraction),
-            ints(walls.face), ints(walls.edge), floats(walls.xy).reshape(-1, 2),
-            floats(walls.pitch), floats(walls.half),
-            ints(unknowns.mov), ints(unknowns.slot), bool(unknowns.rigid), centers, yaws,
-            floats(start), int(iterations), float(blur0), SHARP_STEPS,
-            float(params.robust_scale), float(params.prior_mm), float(params.prior_deg),
-            float(params.max_step_mm), float(params.max_step_deg),
-        )
-    )  # fmt: skip
 
 
 def edge_rows(

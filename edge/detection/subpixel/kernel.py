@@ -211,6 +211,7 @@ def _warm(compiled: Any) -> None:
     )  # fmt: skip
     _warm_scan(compiled)
     _warm_load(compiled)
+    _warm_fit(compiled)
 
 
 def _warm_scan(compiled: Any) -> None:
@@ -237,4 +238,15 @@ def _warm_load(compiled: Any) -> None:
     compiled.load_shift(
         two, np.zeros(2), one, half, i, i, 0.0, 0.0, 0.0, two, one + 1.0, yes[:1],
         np.array([0, 1]), 3, 20.0, 60.0, 0.25,
+    )  # fmt: skip
+
+
+def _warm_fit(compiled: Any) -> None:
+    """:func:`_warm` of :mod:`.compiled.facefit`'s kernel."""
+    f, two, i = np.zeros(1), np.zeros((1, 2)), np.zeros(1, dtype=np.intp)
+    yes = np.ones(1, dtype=np.bool_)
+    compiled.face_fit(
+        np.array([0.0, 0.0, 3000.0]), two, f, yes, np.full((1, 2), 100.0), i, f + 100.0,
+        f + 100.0, two, two, f, two, two, np.array([0, 1]), f + 10.0, f + 100.0, two.copy(),
+        f.copy(), yes, yes, True, 1, 1.0, 2, np.ones(12),
     )  # fmt: skip

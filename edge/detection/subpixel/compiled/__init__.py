@@ -5,6 +5,8 @@
   weights, normal equations, prior, damped and clipped step, the move), entry
   by entry instead of array by array; ``fit.edge_candidates``, the numpy body of
   ``faces._level_rows`` pixel by pixel (called by :mod:`.rows`);
+- :mod:`.facefit`: :func:`face_fit`, the whole face fit (``faces.fit_faces``: seen walls,
+  edge rows of every level, wall points, then :func:`gn_steps`) in one call;
 - :mod:`.coverage`: :func:`face_fraction`, the numpy body of
   :func:`edge.detection.subpixel.coverage.face_fraction` pixel by pixel;
 - :mod:`.rays`: the scan's ray methods (:func:`plane_hits`, :func:`slopes`,
@@ -48,6 +50,7 @@ numba keeps them in ``__pycache__`` beside these files, or where
 from __future__ import annotations
 
 from edge.detection.subpixel.compiled.coverage import face_fraction
+from edge.detection.subpixel.compiled.facefit import face_fit
 from edge.detection.subpixel.compiled.fit import gn_steps
 from edge.detection.subpixel.compiled.grid import (
     plane_hypotheses,
@@ -88,6 +91,7 @@ from edge.detection.subpixel.compiled.verify import presence_level, unexplained_
 
 __all__ = [
     "edge_turn",
+    "face_fit",
     "face_fraction",
     "face_moments",
     "floor_far",

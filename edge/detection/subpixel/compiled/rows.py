@@ -26,12 +26,29 @@ def level_edge_rows(
         margin, min_shadow,
     )  # fmt: skip
     n = pr.size
-    face = np.empty(n, dtype=np.intp)
-    pair_half = np.empty((n, 2))
-    hx, hy = np.empty(n), np.empty(n)
-    ecx, ecy, erx, ery = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    for p in range(n):
-        px, f = rows[pr[p]], pf[p]
+    out = (
+        np.empty(n, dtype=np.intp), np.empty(n, dtype=np.intp), np.empty(n), np.empty(n),
+        np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, 2)),
+        np.empty(rows.size),
+    )  # fmt: skip
+    fill_pairs(rows, pr, pf, members, half, dh, hit, slope, fraction, e_col, e_row, 0, 0, 0, out)
+    out[0][:] += first_row
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def fill_pairs(
+    rows, pr, pf, members, half, dh, hit, slope, fraction, e_col, e_row, first_pixel,
+    first_row, first_pair, out,
+):  # type: ignore[no-untyped-def]  # fmt: skip
+    """One level's rows and pairs (``rows`` index its pixels, which start at ``first_pixel``
+    in ``hit`` ... ``e_row``) written into ``out``, the EdgeRows fields but ``n_rows``, from
+    row ``first_row`` and pair ``first_pair`` on."""
+    pair_row, face, hx, hy, ecx, ecy, erx, ery, pair_half, row_fraction = out
+    for q in range(pr.size):
+        p = first_pair + q
+        px, f = first_pixel + rows[pr[q]], pf[q]
+        pair_row[p] = pr[q] + first_row
         face[p] = members[f]
         pair_half[p, 0] = half[f, 0]
         pair_half[p, 1] = half[f, 1]
@@ -39,7 +56,5 @@ def level_edge_rows(
         hy[p] = hit[px, 1] + dh[f] * slope[px, 1]
         ecx[p], ecy[p] = e_col[px, 0], e_col[px, 1]
         erx[p], ery[p] = e_row[px, 0], e_row[px, 1]
-    row_fraction = np.empty(rows.size)
     for r in range(rows.size):
-        row_fraction[r] = fraction[rows[r]]
-    return pr + first_row, face, hx, hy, ecx, ecy, erx, ery, pair_half, row_fraction
+        row_fraction[first_row + r] = fraction[first_pixel + rows[r]]
