@@ -92,14 +92,7 @@ def _edge_rows(
     for f in range(level.size):
         if present[f] and level[f] >= 0:
             size[level[f]] += 1
-    cap = 0
-    for li in range(n_levels):
-        cap += (starts[li + 1] - starts[li]) * size[li]
-    out = (
-        np.empty(cap, dtype=np.intp), np.empty(cap, dtype=np.intp), np.empty(cap),
-        np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap),
-        np.empty((cap, 2)), np.empty(starts[-1]),
-    )  # fmt: skip
+    out = _pair_arrays(0, 0)
     n_rows, n_pairs = 0, 0
     for li in range(n_levels):
         a, b = starts[li], starts[li + 1]
@@ -129,16 +122,38 @@ def _edge_rows(
             hit[a:b].copy(), slope[a:b].copy(), dh, m_center, m_cos, m_sin, lo, hi, m_half,
             m_moving, m_shadows, reach, pitch[li], pitch[li] / 2 + consts[11], consts[8],
         )  # fmt: skip
+        out = _grown(out, n_pairs, n_rows, n_pairs + pr.size, n_rows + rows.size)
         fill_pairs(rows, pr, pf, members, m_half, dh, hit, slope, fraction, e_col, e_row, a,
                    n_rows, n_pairs, out)  # fmt: skip
         n_rows += rows.size
         n_pairs += pr.size
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _pair_arrays(n_pairs, n_rows):  # type: ignore[no-untyped-def]
+    """Room for the EdgeRows fields but ``n_rows``."""
     return (
-        out[0][:n_pairs].copy(), out[1][:n_pairs].copy(), out[2][:n_pairs].copy(),
-        out[3][:n_pairs].copy(), out[4][:n_pairs].copy(), out[5][:n_pairs].copy(),
-        out[6][:n_pairs].copy(), out[7][:n_pairs].copy(), out[8][:n_pairs].copy(),
-        out[9][:n_rows].copy(),
+        np.empty(n_pairs, dtype=np.intp), np.empty(n_pairs, dtype=np.intp), np.empty(n_pairs),
+        np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs),
+        np.empty(n_pairs), np.empty((n_pairs, 2)), np.empty(n_rows),
     )  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def _grown(out, n_pairs, n_rows, to_pairs, to_rows):  # type: ignore[no-untyped-def]
+    """``out`` grown to ``to_pairs`` pairs and ``to_rows`` rows, its first ``n_pairs``,
+    ``n_rows`` kept (exact sizes: a level's worst case of pixels × faces would be megabytes
+    to allocate)."""
+    grown = _pair_arrays(to_pairs, to_rows)
+    for p in range(n_pairs):
+        grown[0][p], grown[1][p] = out[0][p], out[1][p]
+        grown[2][p], grown[3][p], grown[4][p] = out[2][p], out[3][p], out[4][p]
+        grown[5][p], grown[6][p], grown[7][p] = out[5][p], out[6][p], out[7][p]
+        grown[8][p, 0], grown[8][p, 1] = out[8][p, 0], out[8][p, 1]
+    for r in range(n_rows):
+        grown[9][r] = out[9][r]
+    return grown
 
 
 @numba.njit(cache=True, inline="always")
