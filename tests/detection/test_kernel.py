@@ -752,3 +752,38 @@ def test_compiled_presence_equals_numpy() -> None:
             absent += int((slow.seen & ~slow.present).sum())
             covered += int((slow.covered > 0).sum())
     assert present > 20 and absent > 5 and covered > 5
+
+
+@pytest.mark.parametrize("rigid", [True, False])
+def test_compiled_face_fit_equals_numpy(rigid: bool) -> None:
+    """The whole face fit in one kernel (walls, edge rows of every level, wall points, steps)
+    against the numpy path: load-space scenes, faces moved about, some standing still, some
+    not there, with and without the blur; and the fits that make no step."""
+    rng = np.random.default_rng(12 + rigid)
+    rp = DEFAULT_PARAMS.refine
+    walls = multi = 0
+    for scene, _ in scenes():
+        scan, levels, faces, centers, yaws, present = fit_inputs(scene)
+        centers = centers + rng.normal(0, 6, centers.shape)
+        yaws = yaws + np.radians(rng.normal(0, 1.5, yaws.shape))
+        there = present & (rng.random(present.size) < 0.9)
+        moving = there & (rng.random(present.size) < 0.8)
+        for blur in (None, 0.0):
+            args = (scan, levels, faces, centers, yaws, there, moving, rigid, 6, rp, blur)
+            fast = fit_faces(*args)
+            with kernel.numpy_path():
+                slow = fit_faces(*args)
+            assert fast[2] == slow[2]
+            np.testing.assert_allclose(fast[0], slow[0], rtol=0, atol=1e-6)
+            np.testing.assert_allclose(fast[1], slow[1], rtol=0, atol=1e-9)
+        with kernel.numpy_path():
+            shadows, visible = wall_shadows(scan, faces, levels, centers, yaws, there)
+            walls += wall_points(
+                scan, faces, levels, centers, yaws, shadows, visible, moving, rp
+            )[0].size  # fmt: skip
+        multi += len(set(faces.level[moving])) > 1
+        still = fit_faces(scan, levels, faces, centers, yaws, there, ~there, rigid, 6, rp)
+        assert still[2] == 0 and np.array_equal(still[0], centers)
+        none = fit_faces(scan, levels, faces, centers, yaws, there, moving, rigid, 0, rp)
+        assert none[2] == 0 and np.array_equal(none[1], yaws)
+    assert walls > 20 and multi > 0
