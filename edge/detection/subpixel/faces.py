@@ -148,20 +148,24 @@ def _compiled_fit(
     f, b = kernel.floats, kernel.bools
     centers = np.array(centers, dtype=float, order="C")
     yaws = np.array(yaws, dtype=float, order="C")
-    consts = np.array(
+    rows = fast.face_fit(
+        f(scan.camera), f(scan.xy), f(scan.height), b(scan.usable), f(faces.half),
+        kernel.ints(faces.level), f(faces.wall), f(faces.height), *_packed(levels), centers,
+        yaws, b(present), b(moving), bool(rigid), int(iterations), float(blur0), SHARP_STEPS,
+        _constants(params),
+    )  # fmt: skip
+    return centers, yaws, int(rows)
+
+
+def _constants(params: RefineParams) -> FloatArray:
+    """The ``consts`` of :mod:`.compiled.facefit`'s kernels."""
+    return np.array(
         [
             params.face_tolerance_mm, params.robust_scale, params.prior_mm, params.prior_deg,
             params.max_step_mm, params.max_step_deg, PROBE_MM, ABUT_MM, MIN_SHADOW_MM,
             WALL_REACH_MM, EDGE_SLACK_MM, WALL_SLACK_MM,
         ]
     )  # fmt: skip
-    rows = fast.face_fit(
-        f(scan.camera), f(scan.xy), f(scan.height), b(scan.usable), f(faces.half),
-        kernel.ints(faces.level), f(faces.wall), f(faces.height), *_packed(levels), centers,
-        yaws, b(present), b(moving), bool(rigid), int(iterations), float(blur0), SHARP_STEPS,
-        consts,
-    )  # fmt: skip
-    return centers, yaws, int(rows)
 
 
 def _packed(levels: list[Level]) -> tuple[Any, ...]:
@@ -281,21 +285,15 @@ def _compiled_edge_rows(
     blur: float,
     params: RefineParams,
 ) -> EdgeRows:
-    """:func:`edge_rows` with one compiled call a level (:mod:`.compiled.rows`)."""
-    pieces = []
-    n_rows = 0
-    for _, lv, members, dh in _row_levels(levels, faces, present, moving):
-        piece = fast.level_edge_rows(
-            *_candidate_args(lv, faces, members, dh, centers, yaws, moving, shadows, blur, params),
-            kernel.ints(members), lv.fraction, lv.e_col, lv.e_row, n_rows,
-        )  # fmt: skip
-        n_rows += piece[-1].size
-        pieces.append(piece)
-    if not pieces:
-        return _no_rows()
-    if len(pieces) == 1:
-        return EdgeRows(n_rows, *pieces[0])
-    return EdgeRows(n_rows, *(np.concatenate(column) for column in zip(*pieces, strict=True)))
+    """:func:`edge_rows` in one compiled call (:mod:`.compiled.facefit`)."""
+    f = kernel.floats
+    yaws = f(yaws)
+    out = fast.edge_rows(
+        *_packed(levels), f(faces.half), kernel.ints(faces.level), f(faces.height), f(centers),
+        np.cos(yaws), np.sin(yaws), kernel.bools(present), kernel.bools(moving), f(shadows),
+        float(blur), _constants(params),
+    )  # fmt: skip
+    return EdgeRows(out[-1].size, *out)
 
 
 def _row_levels(
@@ -333,30 +331,6 @@ def _reach_box(
     lo = (centers[movers] - radius).min(axis=0) - reach
     hi = (centers[movers] + radius).max(axis=0) + reach
     return reach, lo, hi
-
-
-def _candidate_args(
-    lv: Level,
-    faces: Faces,
-    members: NDArray[np.intp],
-    dh: FloatArray,
-    centers: FloatArray,
-    yaws: FloatArray,
-    moving: NDArray[np.bool_],
-    shadows: FloatArray,
-    blur: float,
-    params: RefineParams,
-) -> tuple[Any, ...]:
-    """The compiled ``edge_candidates``' arguments for one level's ``members``."""
-    pitch = lv.pitch
-    reach, lo, hi = _reach_box(pitch, faces, members, centers, moving, blur, params)
-    f = kernel.floats
-    yaw = yaws[members]
-    return (
-        lv.hit, lv.slope, f(dh), f(centers[members]), f(np.cos(yaw)), f(np.sin(yaw)), f(lo),
-        f(hi), f(faces.half[members]), kernel.bools(moving[members]), f(shadows[members]),
-        float(reach), float(pitch), float(pitch / 2 + WALL_SLACK_MM), MIN_SHADOW_MM,
-    )  # fmt: skip
 
 
 def _level_rows(

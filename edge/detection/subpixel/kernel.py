@@ -165,10 +165,6 @@ def _warm(compiled: Any) -> None:
         f + 1.0, yes, f + 2900.0, f + 1.0, f + 1.0, nine, nine, eight, f - 1.0, f + 1.0, f, 2.5,
         8.0, 10.0, 0.0, 5.0,
     )  # fmt: skip
-    compiled.level_edge_rows(
-        two, two, f, two, f + 1.0, f, two.reshape(-1), two.reshape(-1) + 1.0, half,
-        np.ones(1, dtype=np.bool_), np.zeros((1, 4)), 10.0, 10.0, 10.0, 2.0, i, f, two, two, 0,
-    )  # fmt: skip
     down = np.array([[0.0, 0.0, -1.0]])
     compiled.plane_hits(np.array([0.0, 0.0, 3000.0]), down, f + 1.0, i, f)
     compiled.slopes(down, i)
@@ -242,9 +238,13 @@ def _warm_load(compiled: Any) -> None:
 
 
 def _warm_fit(compiled: Any) -> None:
-    """:func:`_warm` of :mod:`.compiled.facefit`'s kernel."""
+    """:func:`_warm` of :mod:`.compiled.facefit`'s kernels."""
     f, two, i = np.zeros(1), np.zeros((1, 2)), np.zeros(1, dtype=np.intp)
     yes = np.ones(1, dtype=np.bool_)
+    compiled.edge_rows(
+        two, two, f, two, two, np.array([0, 1]), f + 10.0, f + 100.0, np.full((1, 2), 100.0),
+        i, f + 100.0, two, f + 1.0, f, yes, yes, np.zeros((1, 4)), 1.0, np.ones(12),
+    )  # fmt: skip
     compiled.face_fit(
         np.array([0.0, 0.0, 3000.0]), two, f, yes, np.full((1, 2), 100.0), i, f + 100.0,
         f + 100.0, two, two, f, two, two, np.array([0, 1]), f + 10.0, f + 100.0, two.copy(),

@@ -4,9 +4,9 @@
   arithmetic as :mod:`edge.detection.subpixel.gauss_newton` (linearise, Cauchy
   weights, normal equations, prior, damped and clipped step, the move), entry
   by entry instead of array by array; ``fit.edge_candidates``, the numpy body of
-  ``faces._level_rows`` pixel by pixel (called by :mod:`.rows`);
+  ``faces._level_rows`` pixel by pixel (called by :mod:`.facefit`);
 - :mod:`.facefit`: :func:`face_fit`, the whole face fit (``faces.fit_faces``: seen walls,
-  edge rows of every level, wall points, then :func:`gn_steps`) in one call;
+  :func:`edge_rows` of every level, wall points, then :func:`gn_steps`) in one call;
 - :mod:`.coverage`: :func:`face_fraction`, the numpy body of
   :func:`edge.detection.subpixel.coverage.face_fraction` pixel by pixel;
 - :mod:`.rays`: the scan's ray methods (:func:`plane_hits`, :func:`slopes`,
@@ -20,8 +20,8 @@
 - :mod:`.moments`: the moments' inputs: each face's visible part
   (:func:`visible_parts`) and which face owns each face pixel of a level
   (:func:`owned_pixels`);
-- :mod:`.rows`: :func:`level_edge_rows`, a level's edge rows with each pair's
-  point, footprint and face (``faces.edge_rows``) in one call;
+- :mod:`.rows`: ``fill_pairs``, a level's edge rows with each pair's point, footprint
+  and face (for :func:`edge_rows`);
 - :mod:`.scan`: the preprocess stage fused (:func:`scan_labels`, :func:`floor_far`,
   :func:`floor_fit`, :func:`ground_scan`: the glue of :mod:`..scan` around the above);
 - :mod:`.load`: the load fit's glue fused (:func:`edge_turn`, :func:`load_shift`,
@@ -50,7 +50,7 @@ numba keeps them in ``__pycache__`` beside these files, or where
 from __future__ import annotations
 
 from edge.detection.subpixel.compiled.coverage import face_fraction
-from edge.detection.subpixel.compiled.facefit import face_fit
+from edge.detection.subpixel.compiled.facefit import edge_rows, face_fit
 from edge.detection.subpixel.compiled.fit import gn_steps
 from edge.detection.subpixel.compiled.grid import (
     plane_hypotheses,
@@ -80,7 +80,6 @@ from edge.detection.subpixel.compiled.rays import (
     sight_pairs,
     slopes,
 )
-from edge.detection.subpixel.compiled.rows import level_edge_rows
 from edge.detection.subpixel.compiled.scan import (
     floor_far,
     floor_fit,
@@ -90,6 +89,7 @@ from edge.detection.subpixel.compiled.scan import (
 from edge.detection.subpixel.compiled.verify import presence_level, unexplained_points
 
 __all__ = [
+    "edge_rows",
     "edge_turn",
     "face_fit",
     "face_fraction",
@@ -99,7 +99,6 @@ __all__ = [
     "footprints",
     "gn_steps",
     "ground_scan",
-    "level_edge_rows",
     "level_pixels",
     "level_score",
     "load_shift",

@@ -1,10 +1,11 @@
 """The face fit in one call: seen walls, edge rows, wall points and steps (``faces.fit_faces``).
 
-The levels come packed (``faces._packed``): their pixels' ``hit``, ``slope``, ``fraction``,
-``e_col``, ``e_row`` one level after the other, level ``l``'s from ``starts[l]`` to
-``starts[l + 1]``, and per level its ``pitch`` and ``plane`` height. Plain loops rather than
-numpy calls (fancy indexing, ``np.concatenate``, ...): each of those would add to the time
-this kernel takes to compile.
+:func:`edge_rows` is its edge rows alone (``faces.edge_rows``). The levels come packed
+(``faces._packed``): their pixels' ``hit``, ``slope``, ``fraction``, ``e_col``, ``e_row``
+one level after the other, level ``l``'s from ``starts[l]`` to ``starts[l + 1]``, and per
+level its ``pitch`` and ``plane`` height. Plain loops rather than numpy calls (fancy
+indexing, ``np.concatenate``, ...): each of those would add to the time these kernels take
+to compile.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ def face_fit(
         camera, centers, cos_y, sin_y, half, heights, wall, _which(present), consts[6],
         consts[7],
     )  # fmt: skip
-    edges = _edge_rows(
+    edges = edge_rows(
         hit, slope, fraction, e_col, e_row, starts, pitch, plane, half, level, height,
         centers, cos_y, sin_y, present, moving, shadows, blur0, consts,
     )  # fmt: skip
@@ -80,13 +81,19 @@ def _which(mask):  # type: ignore[no-untyped-def]
     return out[:m].copy()
 
 
-@numba.njit(cache=True, inline="always")
-def _edge_rows(
+@numba.njit(cache=True, nogil=True)
+def edge_rows(
     hit, slope, fraction, e_col, e_row, starts, pitch, plane, half, level, height, centers,
     cos_y, sin_y, present, moving, shadows, blur, consts,
 ):  # type: ignore[no-untyped-def]  # fmt: skip
-    """``faces.edge_rows``: each level's candidates and pairs, all levels in one set of arrays
-    (the EdgeRows fields but ``n_rows``)."""
+    """``faces.edge_rows``: each level's candidates and pairs, all levels in one set of arrays.
+
+    The levels packed (see the module), the faces' ``half``, ``level``, ``height``, poses
+    (``cos_y``, ``sin_y``), ``shadows`` and ``consts`` as :func:`face_fit`'s. Returns the
+    :class:`~..gauss_newton.EdgeRows` fields but ``n_rows``: (pair_row, face, hx, hy, ecx,
+    ecy, erx, ery, half, fraction), each pair's point where its pixel's ray meets its face's
+    own height.
+    """
     n_levels = pitch.size
     size = np.zeros(n_levels, dtype=np.intp)  # present faces per level
     for f in range(level.size):
