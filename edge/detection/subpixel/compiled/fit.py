@@ -245,7 +245,7 @@ def _damped_step(hess, grad, max_step_mm, max_turn):  # type: ignore[no-untyped-
         top = max(top, hess[i, i])
     for i in range(n):
         hess[i, i] += DAMPING * hess[i, i] + DAMPING_FLOOR * (top + 1.0)
-    step = -np.linalg.solve(hess, grad)
+    step = -_solve(hess, grad)
     for i in range(n // 3):
         shift = math.hypot(step[3 * i], step[3 * i + 1])
         scale = min(1.0, max_step_mm / max(shift, 1e-12))
@@ -253,6 +253,34 @@ def _damped_step(hess, grad, max_step_mm, max_turn):  # type: ignore[no-untyped-
         step[3 * i + 1] *= scale
         step[3 * i + 2] = min(max(step[3 * i + 2], -max_turn), max_turn)
     return step
+
+
+@numba.njit(cache=True, inline="always")
+def _solve(a, b):  # type: ignore[no-untyped-def]
+    """``np.linalg.solve(a, b)`` of a small system, ``a`` overwritten: LU with partial pivoting
+    as LAPACK's gesv does it. numba's LAPACK binding alone took 4.5 s to compile."""
+    n = b.size
+    x = b.copy()
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > abs(a[p, k]):
+                p = i
+        if p != k:
+            for j in range(n):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+            x[k], x[p] = x[p], x[k]
+        for i in range(k + 1, n):
+            m = a[i, k] / a[k, k]
+            for j in range(k + 1, n):
+                a[i, j] -= m * a[k, j]
+            x[i] -= m * x[k]
+    for i in range(n - 1, -1, -1):
+        t = x[i]
+        for j in range(i + 1, n):
+            t -= a[i, j] * x[j]
+        x[i] = t / a[i, i]
+    return x
 
 
 @numba.njit(cache=True, inline="always")
