@@ -169,10 +169,6 @@ def _warm(compiled: Any) -> None:
         f + 100.0, True, f + 100.0, yes, yes, f + 100.0, yes, ~yes, 50.0, 10.0, 2.5, 144.0,
         np.zeros((0, 3)), two, half, f, np.zeros(2), np.ones(2), np.zeros(2), np.zeros(3), 10.0,
     )  # fmt: skip
-    compiled.level_edge_rows(
-        two, two, f, two, f + 1.0, f, two.reshape(-1), two.reshape(-1) + 1.0, half,
-        np.ones(1, dtype=np.bool_), np.zeros((1, 4)), 10.0, 10.0, 10.0, 2.0, i, f, two, two, 0,
-    )  # fmt: skip
     down = np.array([[0.0, 0.0, -1.0]])
     compiled.plane_hits(np.array([0.0, 0.0, 3000.0]), down, f + 1.0, i, f)
     compiled.slopes(down, i)
@@ -215,6 +211,7 @@ def _warm(compiled: Any) -> None:
     )  # fmt: skip
     _warm_scan(compiled)
     _warm_load(compiled)
+    _warm_fit(compiled)
 
 
 def _warm_scan(compiled: Any) -> None:
@@ -241,4 +238,19 @@ def _warm_load(compiled: Any) -> None:
     compiled.load_shift(
         two, np.zeros(2), one, half, i, i, 0.0, 0.0, 0.0, two, one + 1.0, yes[:1],
         np.array([0, 1]), 3, 20.0, 60.0, 0.25,
+    )  # fmt: skip
+
+
+def _warm_fit(compiled: Any) -> None:
+    """:func:`_warm` of :mod:`.compiled.facefit`'s kernels."""
+    f, two, i = np.zeros(1), np.zeros((1, 2)), np.zeros(1, dtype=np.intp)
+    yes = np.ones(1, dtype=np.bool_)
+    compiled.edge_rows(
+        two, two, f, two, two, np.array([0, 1]), f + 10.0, f + 100.0, np.full((1, 2), 100.0),
+        i, f + 100.0, two, f + 1.0, f, yes, yes, np.zeros((1, 4)), 1.0, np.ones(12),
+    )  # fmt: skip
+    compiled.face_fit(
+        np.array([0.0, 0.0, 3000.0]), two, f, yes, np.full((1, 2), 100.0), i, f + 100.0,
+        f + 100.0, two, two, f, two, two, np.array([0, 1]), f + 10.0, f + 100.0, two.copy(),
+        f.copy(), yes, yes, True, 1, 1.0, 2, np.ones(12),
     )  # fmt: skip
