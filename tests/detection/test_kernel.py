@@ -25,7 +25,7 @@ from edge.detection.shared.visibility import discard_above_cloud, plane_hits
 from edge.detection.subpixel import kernel
 from edge.detection.subpixel.coverage import face_fraction
 from edge.detection.subpixel.faces import edge_rows, fit_faces
-from edge.detection.subpixel.levels import build_levels
+from edge.detection.subpixel.levels import Faces, build_levels
 from edge.detection.subpixel.load import CELL_MM, _correlate, _observed, _raster, best_shift
 from edge.detection.subpixel.moments import _owned_pixels, _visible_parts, moment_poses
 from edge.detection.subpixel.rim import rim_heights
@@ -291,6 +291,31 @@ def test_compiled_floor_plane_scores_and_refit_equal_numpy() -> None:
     np.testing.assert_allclose(normal, refined[0], rtol=0, atol=1e-12)
     assert offset == pytest.approx(refined[1], abs=1e-9)
     assert kernels.refine_plane(cloud, start, 1e6, 10.0)[2] < 3  # no point near it
+
+
+def test_a_wall_abutted_edge_to_edge_is_hidden_whatever_the_rounding() -> None:
+    """Parcels packed edge to edge: one of a wall's three probes lies exactly on the
+    neighbour's edge. Moved by 1e-12 mm either way, the neighbour still hides the wall, in
+    both paths (without the touch margin rounding decided, and the two paths disagreed on
+    two loads in a thousand of the load space)."""
+    scene = draw(520)
+    scan, _ = scan_frame(scene.frame, DEFAULT_PARAMS.preprocess, DEFAULT_PARAMS.refine)
+    assert isinstance(scan, Scan)
+    # A's +u wall probes at x = 230 (30 mm out), y = -75, 0, 75; B spans y = -75 .. 275.
+    faces = Faces(
+        np.array([[200.0, 150.0], [200.0, 175.0]]), np.array([0, 0]),
+        np.array([300.0, 300.0]), np.array([500.0, 500.0]),
+    )  # fmt: skip
+    yaws, present = np.zeros(2), np.ones(2, dtype=bool)
+    for nudge in (-1e-12, 0.0, 1e-12):
+        centers = np.array([[0.0, 0.0], [400.0, 100.0 + nudge]])
+        fast = wall_shadows(scan, faces, [], centers, yaws, present)
+        with kernel.numpy_path():
+            slow = wall_shadows(scan, faces, [], centers, yaws, present)
+        assert fast[1][0, 0] == slow[1][0, 0] == 0.0, nudge  # A's +u wall: hidden by B
+        assert fast[1][0, 1] == slow[1][0, 1] == 300.0  # A's -u wall: nothing beyond it
+    centers = np.array([[0.0, 0.0], [400.0, 101.0]])  # B 1 mm short of the probe: seen
+    assert wall_shadows(scan, faces, [], centers, yaws, present)[1][0, 0] == 300.0
 
 
 def test_compiled_walls_equal_numpy() -> None:

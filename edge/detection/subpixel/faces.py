@@ -49,6 +49,7 @@ from edge.detection.subpixel.walls import (
     ABUT_MM,
     MIN_SHADOW_MM,
     PROBE_MM,
+    TOUCH_MM,
     WALL_REACH_MM,
     in_wall_band,
     wall_points,
@@ -163,7 +164,7 @@ def _constants(params: RefineParams) -> FloatArray:
         [
             params.face_tolerance_mm, params.robust_scale, params.prior_mm, params.prior_deg,
             params.max_step_mm, params.max_step_deg, PROBE_MM, ABUT_MM, MIN_SHADOW_MM,
-            WALL_REACH_MM, EDGE_SLACK_MM, WALL_SLACK_MM,
+            WALL_REACH_MM, EDGE_SLACK_MM, WALL_SLACK_MM, TOUCH_MM,
         ]
     )  # fmt: skip
 

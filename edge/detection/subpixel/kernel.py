@@ -181,7 +181,9 @@ def _warm(compiled: Any) -> None:
         two, f, yes, i, f + 1.0, f, f + 1.0, f + 1.0, f, two, half, np.zeros((1, 4)), f, 2.5,
         10.0, 2.0,
     )  # fmt: skip
-    compiled.wall_shadows(np.array([0.0, 0.0, 3000.0]), two, f + 1.0, f, half, f, f, i, 30.0, 1.0)
+    compiled.wall_shadows(
+        np.array([0.0, 0.0, 3000.0]), two, f + 1.0, f, half, f, f, i, 30.0, 1.0, 0.5
+    )  # fmt: skip
     compiled.rays_over_boxes(np.array([0.0, 0.0, 3000.0]), down, f, f + 1.0, two, half, f + 1.0, f)
     compiled.owned_pixels(
         two, i, yes, f + 1.0, two, f + 1.0, two, f + 1.0, f, half, 10.0, 200.0

@@ -27,6 +27,9 @@ MIN_SHADOW_MM = 2.0
 WALL_REACH_MM = 10.0
 # A present face abuts another when its top is no more than this lower (mm).
 ABUT_MM = 1.0
+# A probe this close outside a face's outline is on it (mm): on parcels packed edge to edge
+# the probes meet a neighbour's edge exactly, where rounding would decide.
+TOUCH_MM = 0.5
 
 
 def wall_shadows(
@@ -40,7 +43,8 @@ def wall_shadows(
     """How far each face's side walls (+u, -u, +v, -v) reach out on its plane, and how tall.
 
     A wall is seen when it faces the camera and no present face at least as
-    high abuts it (tested at three points just beyond the edge). It reaches
+    high abuts it (tested at three points just beyond the edge; a point within
+    :data:`TOUCH_MM` of a face's outline is on it). It reaches
     down to the highest present face beyond its middle (a lower neighbour),
     else to the parcel's foot.
 
@@ -58,7 +62,7 @@ def wall_shadows(
         shadow: FloatArray
         shadow, visible = fast.wall_shadows(
             f(scan.camera), f(centers), f(c), f(s), f(faces.half), heights, f(faces.wall),
-            kernel.ints(others), PROBE_MM, ABUT_MM,
+            kernel.ints(others), PROBE_MM, ABUT_MM, TOUCH_MM,
         )  # fmt: skip
         return shadow, visible
     normals = np.stack(
@@ -77,7 +81,9 @@ def wall_shadows(
             + along[:, :, None, :] * (length[..., None, None] * np.array([-0.5, 0.0, 0.5])[:, None])
         ).reshape(-1, 2)
         u, v = kernel.local(probes, centers[others], yaws[others])
-        inside = (np.abs(u) <= faces.half[others, 0]) & (np.abs(v) <= faces.half[others, 1])
+        inside = (np.abs(u) <= faces.half[others, 0] + TOUCH_MM) & (
+            np.abs(v) <= faces.half[others, 1] + TOUCH_MM
+        )
         edge_height = np.repeat(heights, 12)[:, None]
         tall = heights[others][None, :] >= edge_height - ABUT_MM
         abutted = (inside & tall).any(axis=1).reshape(-1, 4, 3).all(axis=2)

@@ -32,7 +32,7 @@ def face_fit(
     ``level``, ``wall``, ``height``; the levels packed (see the module); the fit's poses and
     choices. ``consts``: face_tolerance_mm, robust_scale, prior_mm, prior_deg, max_step_mm,
     max_step_deg, PROBE_MM, ABUT_MM, MIN_SHADOW_MM, WALL_REACH_MM, EDGE_SLACK_MM,
-    WALL_SLACK_MM. Returns the number of rows of the last step (0: no step made).
+    WALL_SLACK_MM, TOUCH_MM. Returns the number of rows of the last step (0: no step made).
     """
     n = yaws.size
     start = np.empty((n, 3))
@@ -49,7 +49,7 @@ def face_fit(
         slot[mov[i]] = i
     shadows, visible = wall_shadows(
         camera, centers, cos_y, sin_y, half, heights, wall, _which(present), consts[6],
-        consts[7],
+        consts[7], consts[12],
     )  # fmt: skip
     edges = edge_rows(
         hit, slope, fraction, e_col, e_row, starts, pitch, plane, half, level, height,

@@ -133,11 +133,14 @@ def face_moments(
 
 
 @numba.njit(cache=True, nogil=True)
-def wall_shadows(camera, centers, cos_yaw, sin_yaw, half, heights, wall, others, probe, abut):  # type: ignore[no-untyped-def]
+def wall_shadows(
+    camera, centers, cos_yaw, sin_yaw, half, heights, wall, others, probe, abut, touch
+):  # type: ignore[no-untyped-def]
     """:func:`~..walls.wall_shadows` face by face, edge by edge: (shadow, visible) (n, 4).
 
     ``heights`` (n,): each face's height (0 where it has no level); ``wall`` (n,) its side
-    walls' height; ``others``: the present faces that may abut or hold up a wall.
+    walls' height; ``others``: the present faces that may abut or hold up a wall; a probe
+    within ``touch`` of a face's outline is on it.
     """
     n = heights.size
     shadow = np.zeros((n, 4))
@@ -170,7 +173,7 @@ def wall_shadows(camera, centers, cos_yaw, sin_yaw, half, heights, wall, others,
                         dy = py - centers[j, 1]
                         u = cos_yaw[j] * dx + sin_yaw[j] * dy
                         v = -sin_yaw[j] * dx + cos_yaw[j] * dy
-                        if not (abs(u) <= half[j, 0] and abs(v) <= half[j, 1]):
+                        if not (abs(u) <= half[j, 0] + touch and abs(v) <= half[j, 1] + touch):
                             continue
                         if heights[j] >= heights[i] - abut:
                             held = True
