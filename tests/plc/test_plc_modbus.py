@@ -10,7 +10,7 @@ import struct
 import subprocess
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import pytest
 import yaml
@@ -310,22 +310,26 @@ def test_plc_lost_and_back(link_with, modbus_map: RegisterMap) -> None:  # type:
         cell.close()
 
 
-def test_torn_reads_are_always_detected_through_result_seq(
-    modbus_link: ModbusServerLink, modbus_map: RegisterMap
-) -> None:
-    """A poller reading while results change: every mix of two results is caught."""
+def stamped(tag: str) -> Callable[[int], Detection]:
+    """Answers whose every value says their job: result k has 20 slots at x = k, pallet TAG-k."""
 
-    def answer(job: int) -> Detection:  # every value of result k says k
+    def answer(job: int) -> Detection:
         parcels = tuple(
             ParcelResult(f"P{i}", True, True, float(job), 10.0 * i, 900.0, 0.0) for i in range(20)
         )
-        return Detection(f"TORN-{job}", Verdict.OK, (), parcels)
+        return Detection(f"{tag}-{job}", Verdict.OK, (), parcels)
 
-    cell = Cell(modbus_link, answer=answer).start()
+    return answer
+
+
+def requests_until_stopped(
+    regmap: RegisterMap, port: int
+) -> tuple[threading.Event, threading.Thread]:
+    """A PLC requesting job after job from a thread until the event is set."""
     stop = threading.Event()
 
     def writer() -> None:
-        with ModbusRobot(modbus_map, "127.0.0.1", modbus_link.port) as plc:
+        with ModbusRobot(regmap, "127.0.0.1", port) as plc:
             job = 1
             while not stop.is_set():
                 plc.request(job)
@@ -333,6 +337,16 @@ def test_torn_reads_are_always_detected_through_result_seq(
 
     thread = threading.Thread(target=writer, daemon=True)
     thread.start()
+    return stop, thread
+
+
+def test_torn_reads_are_always_detected_through_result_seq(
+    modbus_link: ModbusServerLink, modbus_map: RegisterMap
+) -> None:
+    """A poller reading while results change: every mix of two results is caught."""
+
+    cell = Cell(modbus_link, answer=stamped("TORN")).start()
+    stop, thread = requests_until_stopped(modbus_map, modbus_link.port)
     mixed = accepted = 0
     try:
         with ModbusRobot(modbus_map, "127.0.0.1", modbus_link.port, window_pause_s=0.003) as poller:
@@ -365,28 +379,12 @@ def test_one_read_never_sees_part_of_an_answer(
     """A poller reading one window (header, pallet id, first slots) as fast as it can while
     results change: each read shows one whole state, never a step half applied."""
 
-    def answer(job: int) -> Detection:  # every value of result k says k
-        parcels = tuple(
-            ParcelResult(f"P{i}", True, True, float(job), 10.0 * i, 900.0, 0.0) for i in range(20)
-        )
-        return Detection(f"ONE-{job}", Verdict.OK, (), parcels)
-
     window = read_windows(modbus_map)[0]
     inside = [f for f in modbus_map.fields if f.address + f.registers <= sum(window)]
     slots = [f for f in inside if f.name.startswith("parcels[") and f.name.endswith("].x")]
     assert len(slots) >= 5  # the window holds the header and several slots
-    cell = Cell(modbus_link, answer=answer).start()
-    stop = threading.Event()
-
-    def writer() -> None:
-        with ModbusRobot(modbus_map, "127.0.0.1", modbus_link.port) as plc:
-            job = 1
-            while not stop.is_set():
-                plc.request(job)
-                job += 1
-
-    thread = threading.Thread(target=writer, daemon=True)
-    thread.start()
+    cell = Cell(modbus_link, answer=stamped("ONE")).start()
+    stop, thread = requests_until_stopped(modbus_map, modbus_link.port)
     busy, jobs = 0, set()
     try:
         with ModbusRobot(modbus_map, "127.0.0.1", modbus_link.port) as poller:
